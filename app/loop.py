@@ -1,0 +1,244 @@
+"""The one flight loop: JSBSim stepping, pilot input, IMU synthesis, sinks.
+
+Headless runs (``flightnav run``) and, later, the live window call the same
+:class:`FlightLoop`: the caller owns time and asks for ``advance(n)`` steps (as fast as
+possible in a headless run, paced by the wall clock in a live one); input sources plug in
+through :class:`flightmodel.pilot.InputSource`; outputs go to *sinks* (the flight file, the
+progress bar, later the navigation and the viewer).
+
+Per simulation step the loop only steps JSBSim and stores the raw sample row (cached property
+nodes, ~1.3 µs over JSBSim's own ~6 µs); the pilot runs every ``sim_rate / pilot_rate``
+steps; conversion to truth and the IMU synthesis run vectorized once per block (one second of
+flight by default).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from flightmodel.aircraft import NX, Aircraft, AircraftState, Controls
+from flightmodel.imu import ImuSynthesizer, truth_from_raw
+
+#: Names of the pilot control columns, in the order stored.
+CONTROL_COLUMNS = ("roll", "pitch", "rudder", "throttle")
+
+
+@dataclass
+class Block:
+    """Data released by the loop for one block.
+
+    truth : dict of arrays at the IMU rate (see ``flightmodel.imu.truth_from_raw``), or None.
+    imu : ``{"time_s", "dtheta_b", "dv_b"}`` ending at the released truth rows, or None.
+    pilot : ``{"time_s", "controls"}`` at the simulation rate: the controls applied during
+        the step that starts at ``time_s``.
+    """
+
+    truth: dict | None
+    imu: dict | None
+    pilot: dict | None
+
+
+class Sink(Protocol):
+    def on_block(self, block: Block) -> None: ...
+
+    def on_event(self, time_s: float, kind: str, detail: str) -> None: ...
+
+    def on_end(self, reason: str, detail: str, duration_s: float) -> None: ...
+
+
+class FlightLoop:
+    """Step an initialized :class:`Aircraft` with an input source and feed sinks.
+
+    Parameters
+    ----------
+    aircraft : Aircraft
+        Already :meth:`~Aircraft.initialize`-d.
+    source : InputSource
+        Pilot input (virtual pilot, scripted stick, joystick...).
+    imu_rate_hz, pilot_rate_hz : int
+        Must divide the aircraft's simulation rate.
+    duration_s : float or None
+        Flight length; None flies until :meth:`stop`.
+    sinks : sequence of Sink
+    block_steps : int, optional
+        Simulation steps per block (default: one second).
+    """
+
+    def __init__(
+        self,
+        aircraft: Aircraft,
+        source,
+        imu_rate_hz: int,
+        pilot_rate_hz: int,
+        duration_s: float | None,
+        sinks: Sequence[Sink] = (),
+        block_steps: int | None = None,
+    ):
+        sim = aircraft.sim_rate_hz
+        if sim % imu_rate_hz or sim % pilot_rate_hz:
+            raise ValueError(f"IMU rate {imu_rate_hz} Hz and pilot rate {pilot_rate_hz} Hz must divide the sim rate {sim} Hz")
+        self.aircraft = aircraft
+        self.source = source
+        self.sinks = list(sinks)
+        self.imu_div = sim // imu_rate_hz
+        self.pilot_div = sim // pilot_rate_hz
+        self.dt = aircraft.dt
+        self.total_steps = None if duration_s is None else int(round(duration_s * sim))
+        self.block_steps = block_steps or sim
+        self.synth = ImuSynthesizer(imu_rate_hz)
+        self.step = 0
+        self.end: tuple[str, str] | None = None
+        self._finished = False
+        first = aircraft.sample()
+        self._rows: list[tuple] = [first]  # raw rows of steps self._row0 ...
+        self._row0 = 0
+        self._ctl_rows: list[tuple] = []
+        self._last_row = first
+        self._state = aircraft.state(first)
+        self.controls = aircraft.trim_controls
+        source.reset(aircraft.trim_controls, self._state)
+        self._ctl = self._apply(self.controls)
+
+    # -- public ---------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.step * self.dt
+
+    @property
+    def state(self) -> AircraftState:
+        """The pilot's view at the last pilot tick."""
+        return self._state
+
+    @property
+    def running(self) -> bool:
+        return self.end is None
+
+    def stop(self, reason: str = "stopped", detail: str = "") -> None:
+        """End the flight at the current step (a user quit, a signal...)."""
+        if self.end is None:
+            self.end = (reason, detail)
+
+    def mark(self, kind: str, detail: str = "") -> None:
+        """Record an event at the current time."""
+        for s in self.sinks:
+            s.on_event(self.time_s, kind, detail)
+
+    def advance(self, n_steps: int) -> int:
+        """Run up to ``n_steps`` simulation steps; return how many ran (fewer if it ended)."""
+        ac = self.aircraft
+        step_fn = ac.step
+        rows_append = self._rows.append
+        ctl_append = self._ctl_rows.append
+        pilot_div = self.pilot_div
+        total = self.total_steps
+        done = 0
+        row = self._last_row
+        ctl = self._ctl
+        while done < n_steps and self.end is None:
+            k = self.step
+            if total is not None and k >= total:
+                self.end = ("duration", f"flew the scenario's {total * self.dt:.0f} s")
+                break
+            if k % pilot_div == 0:
+                st = ac.state(row)
+                self._state = st
+                why = ac.end_reason(st)
+                if why is not None:
+                    self.end = why
+                    break
+                c = self.source.controls(st)
+                if c != self.controls:
+                    self.controls = c
+                    ctl = self._apply(c)
+                self._emit_events()
+            row = step_fn()
+            rows_append(row)
+            ctl_append(ctl)
+            self.step = k + 1
+            done += 1
+            if len(self._ctl_rows) >= self.block_steps:
+                self._last_row = row
+                self._ctl = ctl
+                self._flush(final=False)
+        self._last_row = row
+        self._ctl = ctl
+        return done
+
+    def finish(self) -> tuple[str, str]:
+        """Release what is buffered, tell the sinks the flight ended; returns (reason, detail)."""
+        if self._finished:
+            return self.end
+        if self.end is None:
+            self.end = ("stopped", "")
+        self._emit_events()
+        self._flush(final=True)
+        self._finished = True
+        for s in self.sinks:
+            s.on_event(self.time_s, "end", f"{self.end[0]}: {self.end[1]}".rstrip(": "))
+        for s in self.sinks:
+            s.on_end(self.end[0], self.end[1], self.released_duration_s)
+        return self.end
+
+    def run(self, progress=None) -> tuple[str, str]:
+        """Fly to the end (headless); ``progress(loop)`` is called once per block."""
+        while self.end is None:
+            self.advance(self.block_steps)
+            if progress is not None:
+                progress(self)
+        return self.finish()
+
+    # -- internals ---------------------------------------------------------------------------
+    def _apply(self, c: Controls) -> tuple:
+        self.aircraft.set_controls(c)
+        c = c.clipped()
+        return (c.roll, c.pitch, c.rudder, c.throttle)
+
+    def _emit_events(self) -> None:
+        for t, kind, detail in self.source.drain_events():
+            for s in self.sinks:
+                s.on_event(t, kind, detail)
+
+    #: Time of the last truth row handed to the sinks, s.
+    released_duration_s = 0.0
+
+    def _flush(self, final: bool) -> None:
+        """Convert buffered raw rows to truth/IMU and hand a block to the sinks.
+
+        JSBSim's load factors lag its state by one step, so the truth row of step ``s`` takes
+        ``Nx, Ny, Nz`` from step ``s + 1``; the last buffered row waits for the next block
+        (at the end of the flight it uses its own).
+        """
+        rows = self._rows
+        n = len(rows)
+        raw = np.array(rows, dtype=float)
+        steps = self._row0 + np.arange(n)
+        if final:
+            usable = n
+            n_next = np.vstack([raw[1:, NX : NX + 3], raw[-1:, NX : NX + 3]])
+        else:
+            usable = n - 1
+            n_next = raw[1:, NX : NX + 3]
+        sel = np.nonzero(steps[:usable] % self.imu_div == 0)[0]
+        truth = imu = None
+        if sel.size:
+            t_rows = truth_from_raw(raw[sel], steps[sel] * self.dt, n_next[sel])
+            truth, imu = self.synth.feed(t_rows)
+        pilot = None
+        if self._ctl_rows:
+            c = np.array(self._ctl_rows, dtype=float)
+            first_step = self.step - len(self._ctl_rows)
+            pilot = {"time_s": (first_step + np.arange(len(c))) * self.dt, "controls": c}
+        self._ctl_rows = []
+        # keep the rows not yet used (the last one, for its successor's load factors)
+        self._rows = rows[usable:]
+        self._row0 = self._row0 + usable
+        if truth is not None:
+            self.released_duration_s = float(truth["time_s"][-1])
+        block = Block(truth=truth, imu=imu, pilot=pilot)
+        if truth is not None or pilot is not None:
+            for s in self.sinks:
+                s.on_block(block)

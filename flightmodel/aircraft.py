@@ -1,0 +1,458 @@
+"""The JSBSim wrapper: the only module of flightnav that imports ``jsbsim``.
+
+SI units and radians on the interface; feet, knots, degrees and JSBSim's NED/FRD frames stay
+inside. One :class:`Aircraft` owns one ``FGFDMExec``.
+
+Pilot controls (our convention, :class:`Controls`)
+--------------------------------------------------
+``roll``     -1..1, positive = stick right = rolls right (right wing down).
+``pitch``    -1..1, positive = stick back (pulled) = nose up.
+``rudder``   -1..1, positive = right pedal = nose right (yaw right).
+``throttle``  0..1, 1 = full power, applied to every engine.
+
+Stick centred (0, 0, 0) means the trimmed control position: after a trim the trimmed
+aileron, elevator and rudder deflections are moved into JSBSim's trim channels
+(``fcs/roll-trim-cmd-norm``, ``fcs/pitch-trim-cmd-norm``, ``fcs/yaw-trim-cmd-norm``).
+JSBSim's own command signs (``fcs/elevator-cmd-norm`` positive = nose down,
+``fcs/rudder-cmd-norm`` positive = nose left) are converted here only; the tests observe the
+response of the aircraft to each sign.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("JSBSIM_DEBUG", "0")  # before jsbsim is imported: keeps its banner quiet
+
+import jsbsim  # noqa: E402
+import numpy as np  # noqa: E402
+
+FT = 0.3048  #: metres per foot (exact)
+KT = 1852.0 / 3600.0  #: m/s per knot (exact)
+G0 = 9.80665  #: JSBSim's standard gravity for load factors, m/s^2
+
+#: Properties read at every simulation step, in this order (see :meth:`Aircraft.sample`).
+SAMPLE_PROPERTIES = (
+    "position/lat-geod-rad",
+    "position/long-gc-rad",
+    "position/geod-alt-ft",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "velocities/pi-rad_sec",
+    "velocities/qi-rad_sec",
+    "velocities/ri-rad_sec",
+    "accelerations/Nx",
+    "accelerations/Ny",
+    "accelerations/Nz",
+)
+#: Column indices into a raw sample row.
+LAT, LON, ALT_FT, VN_FPS, VE_FPS, VD_FPS, PHI, THETA, PSI, P, Q, R, NX, NY, NZ = range(15)
+
+#: Extra properties read at the pilot rate.
+STATE_PROPERTIES = (
+    "velocities/vt-fps",
+    "velocities/vc-kts",
+    "aero/alpha-rad",
+    "aero/beta-rad",
+    "position/h-agl-ft",
+)
+
+#: Properties this wrapper writes (checked for existence when the model loads).
+CONTROL_PROPERTIES = (
+    "fcs/aileron-cmd-norm",
+    "fcs/elevator-cmd-norm",
+    "fcs/rudder-cmd-norm",
+    "fcs/roll-trim-cmd-norm",
+    "fcs/pitch-trim-cmd-norm",
+    "fcs/yaw-trim-cmd-norm",
+    "fcs/left-brake-cmd-norm",
+    "fcs/right-brake-cmd-norm",
+    "propulsion/set-running",
+    "propulsion/fuel_freeze",
+    "simulation/integrator/position/rotational",
+)
+IC_PROPERTIES = (
+    "ic/lat-geod-rad",
+    "ic/long-gc-rad",
+    "ic/h-sl-ft",
+    "ic/h-agl-ft",
+    "ic/terrain-elevation-ft",
+    "ic/psi-true-rad",
+    "ic/theta-rad",
+    "ic/phi-rad",
+    "ic/vt-fps",
+)
+
+
+@dataclass(frozen=True)
+class InitialConditions:
+    """Initial state of a flight, SI units.
+
+    lat_rad, lon_rad : geodetic latitude / longitude, rad.
+    alt_m : height above the WGS-84 ellipsoid, m (ignored when ``on_ground``).
+    heading_rad : true heading, clockwise from north, rad.
+    airspeed_m_s : true airspeed, m/s (0 when ``on_ground``).
+    pitch_rad, roll_rad : initial attitude, rad (a trim overrides pitch).
+    on_ground : start parked on the ground (engines idle, brakes on).
+    """
+
+    lat_rad: float
+    lon_rad: float
+    alt_m: float
+    heading_rad: float
+    airspeed_m_s: float
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+    on_ground: bool = False
+
+
+@dataclass(frozen=True)
+class Controls:
+    """Pilot controls in flightnav's sign convention (see the module docstring)."""
+
+    roll: float = 0.0
+    pitch: float = 0.0
+    rudder: float = 0.0
+    throttle: float = 0.0
+
+    def clipped(self) -> "Controls":
+        return Controls(
+            min(1.0, max(-1.0, self.roll)),
+            min(1.0, max(-1.0, self.pitch)),
+            min(1.0, max(-1.0, self.rudder)),
+            min(1.0, max(0.0, self.throttle)),
+        )
+
+
+@dataclass(frozen=True)
+class AircraftState:
+    """What a pilot sees, SI units: the latest sample plus air data.
+
+    ``v_n`` is ENU velocity over the ground (m/s); ``p, q, r`` body rates (FRD: roll rate
+    positive right wing down, pitch rate nose up, yaw rate nose right), rad/s;
+    ``nz`` load factor (1 in level flight).
+    """
+
+    t_s: float
+    lat_rad: float
+    lon_rad: float
+    h_m: float
+    v_n: tuple
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+    p: float
+    q: float
+    r: float
+    nz: float
+    airspeed_m_s: float
+    calibrated_airspeed_m_s: float
+    alpha_rad: float
+    beta_rad: float
+    h_agl_m: float
+
+    @property
+    def climb_rate_m_s(self) -> float:
+        return self.v_n[2]
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Limits beyond which a flight ends: calibrated airspeed (m/s), load factor, height (m)."""
+
+    max_cas_m_s: float
+    max_nz: float
+    min_nz: float
+    max_h_m: float = 25000.0
+
+
+#: Out-of-envelope limits by aircraft (about 1.1 x Vne and the ultimate load factors).
+ENVELOPES = {
+    "c172p": Envelope(max_cas_m_s=1.1 * 163 * KT, max_nz=5.7, min_nz=-2.8, max_h_m=8000.0),
+    "c172x": Envelope(max_cas_m_s=1.1 * 163 * KT, max_nz=5.7, min_nz=-2.8, max_h_m=8000.0),
+    "f16": Envelope(max_cas_m_s=1.1 * 800 * KT, max_nz=13.5, min_nz=-4.5, max_h_m=18000.0),
+}
+DEFAULT_ENVELOPE = Envelope(max_cas_m_s=400.0, max_nz=12.0, min_nz=-6.0)
+
+
+class AircraftError(Exception):
+    """A problem with the aircraft model or its initial conditions (one-line message)."""
+
+
+def jsbsim_version() -> str:
+    return jsbsim.__version__
+
+
+def _root_dir() -> Path:
+    return Path(jsbsim.get_default_root_dir())
+
+
+def available_aircraft() -> list[str]:
+    """Names of JSBSim's stock aircraft (folders ``aircraft/NAME/NAME.xml`` of the wheel)."""
+    base = _root_dir() / "aircraft"
+    return sorted(p.name for p in base.iterdir() if (p / f"{p.name}.xml").is_file())
+
+
+@contextlib.contextmanager
+def _quiet_fds():
+    """Send the C++ library's stdout/stderr to a temporary file for the duration.
+
+    Yields a function returning what was captured (JSBSim prints its banner and its load
+    errors there).
+    """
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = []
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+            except OSError:
+                continue
+        for fd, _ in saved:
+            os.dup2(tmp.fileno(), fd)
+
+        def captured() -> str:
+            tmp.seek(0)
+            return tmp.read().decode(errors="replace")
+
+        try:
+            yield captured
+        finally:
+            for fd, old in saved:
+                os.dup2(old, fd)
+                os.close(old)
+
+
+class Aircraft:
+    """One JSBSim aircraft at a fixed simulation rate.
+
+    Parameters
+    ----------
+    name : str
+        JSBSim stock aircraft (``available_aircraft()``), default ``c172p``.
+    sim_rate_hz : int
+        Simulation rate, 100 to 1000 Hz.
+    """
+
+    def __init__(self, name: str = "c172p", sim_rate_hz: int = 200):
+        if not (100 <= sim_rate_hz <= 1000):
+            raise AircraftError(f"sim rate {sim_rate_hz} Hz not allowed; use 100 to 1000 Hz")
+        if name not in available_aircraft():
+            some = ", ".join(a for a in ("c172p", "f16", "c310", "737", "A320") if a in available_aircraft())
+            raise AircraftError(f"aircraft {name!r} is not a JSBSim stock aircraft; e.g. {some}")
+        self.name = name
+        self.sim_rate_hz = int(sim_rate_hz)
+        self.dt = 1.0 / self.sim_rate_hz
+        self.envelope = ENVELOPES.get(name, DEFAULT_ENVELOPE)
+        with _quiet_fds() as captured:
+            fdm = jsbsim.FGFDMExec(str(_root_dir()), None)
+            fdm.set_debug_level(0)
+            fdm.disable_output()
+            ok = fdm.load_model(name)
+        if not ok:
+            last = [ln for ln in captured().splitlines() if ln.strip()][-1:] or ["unknown error"]
+            raise AircraftError(f"JSBSim could not load {name!r}: {last[0].strip()}")
+        fdm.set_dt(self.dt)
+        self.fdm = fdm
+        pm = fdm.get_property_manager()
+        self._pm = pm
+        missing = [p for p in SAMPLE_PROPERTIES + STATE_PROPERTIES + CONTROL_PROPERTIES + IC_PROPERTIES if not pm.hasNode(p)]
+        if missing:
+            raise AircraftError(f"aircraft {name!r} lacks JSBSim properties {', '.join(missing)}; choose another aircraft")
+        # Attitude integrated by 2nd-order Adams-Bashforth instead of JSBSim's default
+        # rectangular Euler: the attitude trajectory then agrees with JSBSim's own inertial
+        # rates to 2e-5 rad/s rms instead of 2e-4 in maneuvering flight (bench/imu_consistency.py).
+        self._write_checked("simulation/integrator/position/rotational", 3.0)
+        self.n_engines = fdm.get_propulsion().get_num_engines()
+        self._throttle_props = [f"fcs/throttle-cmd-norm[{i}]" for i in range(self.n_engines)]
+        self._mixture_props = [f"fcs/mixture-cmd-norm[{i}]" for i in range(self.n_engines)]
+        missing = [p for p in self._throttle_props if not pm.hasNode(p)]
+        if missing:
+            raise AircraftError(f"aircraft {name!r} lacks {', '.join(missing)}; choose another aircraft")
+        self._mixture_props = [p for p in self._mixture_props if pm.hasNode(p)]
+        self._getters = tuple(pm.get_node(p).get_double_value for p in SAMPLE_PROPERTIES)
+        self._state_getters = tuple(pm.get_node(p).get_double_value for p in STATE_PROPERTIES)
+        n_gear = fdm.get_ground_reactions().get_num_gear_units()
+        self._wow = [pm.get_node(f"gear/unit[{i}]/WOW").get_double_value for i in range(n_gear) if pm.hasNode(f"gear/unit[{i}]/WOW")]
+        self._node = {p: pm.get_node(p) for p in CONTROL_PROPERTIES + tuple(self._throttle_props)}
+        self.steps = 0
+        self.on_ground_start = False
+        self.trim_controls = Controls()
+
+    # -- property access -------------------------------------------------------------------
+    def _write(self, prop: str, value: float) -> None:
+        """Write a property that was checked to exist at load time."""
+        if not self._pm.hasNode(prop):
+            raise AircraftError(f"refusing to write unknown JSBSim property {prop!r}")
+        self.fdm[prop] = value
+
+    def _write_checked(self, prop: str, value: float, tol: float = 1e-9) -> None:
+        """Write and read back: JSBSim silently ignores writes to some properties."""
+        self._write(prop, value)
+        got = self.fdm[prop]
+        if not math.isclose(got, value, rel_tol=tol, abs_tol=tol):
+            raise AircraftError(f"JSBSim ignored the write {prop} = {value} (reads {got})")
+
+    # -- set-up ----------------------------------------------------------------------------
+    def initialize(self, ic: InitialConditions, trim: bool = True, freeze_fuel: bool = True) -> Controls:
+        """Apply initial conditions, start the engines and trim.
+
+        Latitude and longitude are written before altitude and speed (JSBSim derives the
+        ellipsoid height from them). The requested ellipsoidal height is reached in two
+        passes, since JSBSim's ``ic/h-sl-ft`` is over its own sea-level radius.
+
+        Returns
+        -------
+        Controls
+            The trimmed controls in our convention (stick centred, trimmed throttle).
+        """
+        f = self.fdm
+        self._write_checked("ic/lat-geod-rad", ic.lat_rad)
+        self._write_checked("ic/long-gc-rad", ic.lon_rad)
+        self._write_checked("ic/terrain-elevation-ft", 0.0)
+        self._write_checked("ic/psi-true-rad", ic.heading_rad % (2 * math.pi))
+        if ic.on_ground:
+            self._write_checked("ic/vt-fps", 0.0)
+            self._write_checked("ic/theta-rad", 0.0)
+            self._write_checked("ic/phi-rad", 0.0)
+            self._write_checked("ic/h-agl-ft", 0.0)
+            with _quiet_fds():
+                f.run_ic()
+        else:
+            target_ft = ic.alt_m / FT
+            self._write_checked("ic/h-sl-ft", target_ft)
+            self._write_checked("ic/vt-fps", ic.airspeed_m_s / FT, tol=1e-6)
+            self._write_checked("ic/theta-rad", ic.pitch_rad)
+            self._write_checked("ic/phi-rad", ic.roll_rad)
+            with _quiet_fds():
+                f.run_ic()
+            err_ft = f["position/geod-alt-ft"] - target_ft
+            self._write("ic/h-sl-ft", target_ft - err_ft)
+            self._write_checked("ic/vt-fps", ic.airspeed_m_s / FT, tol=1e-6)
+            with _quiet_fds():
+                f.run_ic()
+        self.on_ground_start = ic.on_ground
+        self._write("propulsion/fuel_freeze", 1.0 if freeze_fuel else 0.0)
+        for p in self._mixture_props:
+            self._write(p, 1.0)
+        if ic.on_ground:
+            for p in self._throttle_props:
+                self._write(p, 0.0)
+            self._write("fcs/left-brake-cmd-norm", 1.0)
+            self._write("fcs/right-brake-cmd-norm", 1.0)
+        else:
+            self._write("propulsion/set-running", -1.0)
+        if trim:
+            mode = 2 if ic.on_ground else 1
+            try:
+                with _quiet_fds():
+                    f["simulation/do_simple_trim"] = mode
+            except Exception as exc:  # jsbsim.TrimFailureError and friends
+                where = "on the ground" if ic.on_ground else f"at {ic.alt_m:.0f} m and {ic.airspeed_m_s:.1f} m/s"
+                raise AircraftError(
+                    f"JSBSim could not trim {self.name} {where} ({exc}); change the initial speed or altitude, or set initial.trim = false"
+                ) from None
+        # stick centred = trimmed deflections: move them into the trim channels
+        ail = f["fcs/aileron-cmd-norm"]
+        ele = f["fcs/elevator-cmd-norm"]
+        rud = f["fcs/rudder-cmd-norm"]
+        self._write("fcs/roll-trim-cmd-norm", f["fcs/roll-trim-cmd-norm"] + ail)
+        self._write("fcs/pitch-trim-cmd-norm", f["fcs/pitch-trim-cmd-norm"] + ele)
+        self._write("fcs/yaw-trim-cmd-norm", f["fcs/yaw-trim-cmd-norm"] + rud)
+        throttle = 0.0 if ic.on_ground else f[self._throttle_props[0]]
+        self.trim_controls = Controls(0.0, 0.0, 0.0, throttle)
+        self.set_controls(self.trim_controls)
+        self.steps = 0
+        return self.trim_controls
+
+    # -- the hot path ------------------------------------------------------------------------
+    def set_controls(self, c: Controls) -> None:
+        """Write pilot controls (our convention, clipped to their ranges)."""
+        c = c.clipped()
+        node = self._node
+        node["fcs/aileron-cmd-norm"].set_double_value(c.roll)
+        node["fcs/elevator-cmd-norm"].set_double_value(-c.pitch)
+        node["fcs/rudder-cmd-norm"].set_double_value(-c.rudder)
+        for p in self._throttle_props:
+            node[p].set_double_value(c.throttle)
+
+    def step(self) -> tuple:
+        """Advance one simulation step; return the raw sample row (``SAMPLE_PROPERTIES``)."""
+        self.fdm.run()
+        self.steps += 1
+        g = self._getters
+        return (g[0](), g[1](), g[2](), g[3](), g[4](), g[5](), g[6](), g[7](), g[8](), g[9](), g[10](), g[11](), g[12](), g[13](), g[14]())
+
+    def sample(self) -> tuple:
+        """The raw sample row of the current state without stepping."""
+        return tuple(g() for g in self._getters)
+
+    @property
+    def time_s(self) -> float:
+        """Simulation time since :meth:`initialize`, s (exact multiple of the step)."""
+        return self.steps * self.dt
+
+    def state(self, row: tuple | None = None) -> AircraftState:
+        """Pilot's view of the current state (SI), from ``row`` (the last sample) and air data."""
+        if row is None:
+            row = self.sample()
+        vt, vc_kts, alpha, beta, agl_ft = (g() for g in self._state_getters)
+        return AircraftState(
+            t_s=self.time_s,
+            lat_rad=row[LAT],
+            lon_rad=row[LON],
+            h_m=row[ALT_FT] * FT,
+            v_n=(row[VE_FPS] * FT, row[VN_FPS] * FT, -row[VD_FPS] * FT),
+            roll_rad=row[PHI],
+            pitch_rad=row[THETA],
+            heading_rad=row[PSI] % (2 * math.pi),
+            p=row[P],
+            q=row[Q],
+            r=row[R],
+            nz=row[NZ],
+            airspeed_m_s=vt * FT,
+            calibrated_airspeed_m_s=vc_kts * KT,
+            alpha_rad=alpha,
+            beta_rad=beta,
+            h_agl_m=agl_ft * FT,
+        )
+
+    def contacts(self) -> int:
+        """Number of contact points (gear or structure) touching the ground."""
+        return sum(1 for w in self._wow if w() > 0.5)
+
+    def end_reason(self, s: AircraftState) -> tuple[str, str] | None:
+        """Why the flight cannot go on, or None: ``(reason, one-line detail)``.
+
+        Checks, in order: non-finite state (numerical divergence); ground contact of an
+        aircraft that started airborne, or below-terrain height (ground impact; JSBSim would
+        keep integrating a crashed aircraft at ground level); calibrated airspeed, load
+        factor or height beyond :data:`ENVELOPES` (out of envelope).
+        """
+        vals = (s.lat_rad, s.h_m, s.airspeed_m_s, s.roll_rad, s.nz)
+        if not all(math.isfinite(v) for v in vals):
+            return "divergence", "JSBSim state is not finite"
+        sink = -s.climb_rate_m_s
+        if s.h_agl_m < -1.0:
+            return "ground impact", f"below the terrain at {s.h_agl_m:.1f} m AGL, sinking {sink:.1f} m/s"
+        if not self.on_ground_start and self.contacts() > 0:
+            return (
+                "ground impact",
+                f"touched the ground at {s.airspeed_m_s:.1f} m/s, sinking {sink:.1f} m/s, bank {math.degrees(s.roll_rad):.0f} deg",
+            )
+        e = self.envelope
+        if s.calibrated_airspeed_m_s > e.max_cas_m_s:
+            return "out of envelope", f"overspeed: {s.calibrated_airspeed_m_s:.0f} m/s calibrated, limit {e.max_cas_m_s:.0f} m/s"
+        if not (e.min_nz <= s.nz <= e.max_nz):
+            return "out of envelope", f"load factor {s.nz:.1f} g outside {e.min_nz} to {e.max_nz} g"
+        if s.h_m > e.max_h_m:
+            return "out of envelope", f"height {s.h_m:.0f} m above the {e.max_h_m:.0f} m limit"
+        return None
