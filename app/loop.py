@@ -21,7 +21,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from flightmodel.aircraft import NX, Aircraft, AircraftState, Controls
-from flightmodel.imu import ImuSynthesizer, truth_from_raw
+from flightmodel.imu import ImuSynthesizer, truth_from_raw_fast
 
 #: Names of the pilot control columns, in the order stored.
 CONTROL_COLUMNS = ("roll", "pitch", "rudder", "throttle")
@@ -96,7 +96,8 @@ class FlightLoop:
         first = aircraft.sample()
         self._rows: list[tuple] = [first]  # raw rows of steps self._row0 ...
         self._row0 = 0
-        self._ctl_rows: list[tuple] = []
+        self._ctl_runs: list[tuple[int, tuple]] = []  # run-length controls: (steps, controls)
+        self._ctl_count = 0
         self._last_row = first
         self._state = aircraft.state(first)
         self.controls = aircraft.trim_controls
@@ -130,21 +131,17 @@ class FlightLoop:
     def advance(self, n_steps: int) -> int:
         """Run up to ``n_steps`` simulation steps; return how many ran (fewer if it ended)."""
         ac = self.aircraft
-        step_fn = ac.step
         rows_append = self._rows.append
-        ctl_append = self._ctl_rows.append
         pilot_div = self.pilot_div
         total = self.total_steps
         done = 0
-        row = self._last_row
-        ctl = self._ctl
         while done < n_steps and self.end is None:
             k = self.step
             if total is not None and k >= total:
                 self.end = ("duration", f"flew the scenario's {total * self.dt:.0f} s")
                 break
             if k % pilot_div == 0:
-                st = ac.state(row)
+                st = ac.state(self._last_row)
                 self._state = st
                 why = ac.end_reason(st)
                 if why is not None:
@@ -153,19 +150,19 @@ class FlightLoop:
                 c = self.source.controls(st)
                 if c != self.controls:
                     self.controls = c
-                    ctl = self._apply(c)
+                    self._ctl = self._apply(c)
                 self._emit_events()
-            row = step_fn()
-            rows_append(row)
-            ctl_append(ctl)
-            self.step = k + 1
-            done += 1
-            if len(self._ctl_rows) >= self.block_steps:
-                self._last_row = row
-                self._ctl = ctl
+            # run to the next pilot tick, block end, flight end or the caller's limit
+            n = min(pilot_div - k % pilot_div, n_steps - done, self.block_steps - self._ctl_count)
+            if total is not None:
+                n = min(n, total - k)
+            self._last_row = ac.run_steps(n, rows_append)
+            self._ctl_runs.append((n, self._ctl))
+            self._ctl_count += n
+            self.step = k + n
+            done += n
+            if self._ctl_count >= self.block_steps:
                 self._flush(final=False)
-        self._last_row = row
-        self._ctl = ctl
         return done
 
     def finish(self) -> tuple[str, str]:
@@ -225,14 +222,16 @@ class FlightLoop:
         sel = np.nonzero(steps[:usable] % self.imu_div == 0)[0]
         truth = imu = None
         if sel.size:
-            t_rows = truth_from_raw(raw[sel], steps[sel] * self.dt, n_next[sel])
+            t_rows = truth_from_raw_fast(raw[sel], steps[sel] * self.dt, n_next[sel])
             truth, imu = self.synth.feed(t_rows)
         pilot = None
-        if self._ctl_rows:
-            c = np.array(self._ctl_rows, dtype=float)
-            first_step = self.step - len(self._ctl_rows)
-            pilot = {"time_s": (first_step + np.arange(len(c))) * self.dt, "controls": c}
-        self._ctl_rows = []
+        if self._ctl_count:
+            counts = np.fromiter((r[0] for r in self._ctl_runs), dtype=np.int64, count=len(self._ctl_runs))
+            c = np.repeat(np.array([r[1] for r in self._ctl_runs], dtype=float), counts, axis=0)
+            first_step = self.step - self._ctl_count
+            pilot = {"time_s": (first_step + np.arange(self._ctl_count)) * self.dt, "controls": c}
+        self._ctl_runs = []
+        self._ctl_count = 0
         # keep the rows not yet used (the last one, for its successor's load factors)
         self._rows = rows[usable:]
         self._row0 = self._row0 + usable

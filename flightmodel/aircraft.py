@@ -26,6 +26,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # before jsbsim is imported: keeps its banner quiet
 
@@ -115,9 +116,12 @@ class InitialConditions:
     on_ground: bool = False
 
 
-@dataclass(frozen=True)
-class Controls:
-    """Pilot controls in flightnav's sign convention (see the module docstring)."""
+class Controls(NamedTuple):
+    """Pilot controls in flightnav's sign convention (see the module docstring).
+
+    A NamedTuple, not a dataclass: one is made every pilot tick, and a frozen dataclass costs
+    several microseconds to build.
+    """
 
     roll: float = 0.0
     pitch: float = 0.0
@@ -125,16 +129,13 @@ class Controls:
     throttle: float = 0.0
 
     def clipped(self) -> "Controls":
-        return Controls(
-            min(1.0, max(-1.0, self.roll)),
-            min(1.0, max(-1.0, self.pitch)),
-            min(1.0, max(-1.0, self.rudder)),
-            min(1.0, max(0.0, self.throttle)),
-        )
+        r, p, y, t = self
+        if -1.0 <= r <= 1.0 and -1.0 <= p <= 1.0 and -1.0 <= y <= 1.0 and 0.0 <= t <= 1.0:
+            return self
+        return Controls(min(1.0, max(-1.0, r)), min(1.0, max(-1.0, p)), min(1.0, max(-1.0, y)), min(1.0, max(0.0, t)))
 
 
-@dataclass(frozen=True)
-class AircraftState:
+class AircraftState(NamedTuple):
     """What a pilot sees, SI units: the latest sample plus air data.
 
     ``v_n`` is ENU velocity over the ground (m/s); ``p, q, r`` body rates (FRD: roll rate
@@ -390,6 +391,22 @@ class Aircraft:
         self.steps += 1
         g = self._getters
         return (g[0](), g[1](), g[2](), g[3](), g[4](), g[5](), g[6](), g[7](), g[8](), g[9](), g[10](), g[11](), g[12](), g[13](), g[14]())
+
+    def run_steps(self, n: int, append) -> tuple:
+        """Advance ``n`` steps with the current controls, passing each raw row to ``append``.
+
+        The hot loop of a flight (about 1 µs per step over JSBSim's own ``run``); returns the
+        last row.
+        """
+        run = self.fdm.run
+        g0, g1, g2, g3, g4, g5, g6, g7, g8, g9, g10, g11, g12, g13, g14 = self._getters
+        row = None
+        for _ in range(n):
+            run()
+            row = (g0(), g1(), g2(), g3(), g4(), g5(), g6(), g7(), g8(), g9(), g10(), g11(), g12(), g13(), g14())
+            append(row)
+        self.steps += n
+        return row
 
     def sample(self) -> tuple:
         """The raw sample row of the current state without stepping."""

@@ -36,10 +36,14 @@ Increments (:class:`ImuSynthesizer`)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from nav import attitude as att
 from nav import earth
+from nav import kernels as K
 from nav.sins import midpoint_terms
 
 from .aircraft import ALT_FT, FT, G0, LAT, LON, NX, NY, NZ, P, PHI, PSI, Q, R, THETA, VD_FPS, VE_FPS, VN_FPS
@@ -72,6 +76,68 @@ def jsbsim_gravity_n(lat, lon, h):
     g_e = jsbsim_gravitation_e(lat, lon, h)
     g_e[..., :2] += earth.OMEGA_IE**2 * r_e[..., :2]
     return np.einsum("...ji,...j->...i", earth.C_en(lat, lon), g_e)
+
+
+@njit(cache=True)
+def _truth_kernel(raw, nxyz, lat, lon, h, v_n, q_nb, euler, omega, f_b):
+    """Compiled body of :func:`truth_from_raw` (same equations, one row at a time)."""
+    two_pi = 2.0 * math.pi
+    w2 = K.OMEGA_IE * K.OMEGA_IE
+    for i in range(raw.shape[0]):
+        la, lo, hh = raw[i, 0], raw[i, 1], raw[i, 2] * FT
+        lat[i], lon[i], h[i] = la, lo, hh
+        v_n[i, 0], v_n[i, 1], v_n[i, 2] = raw[i, 4] * FT, raw[i, 3] * FT, -raw[i, 5] * FT
+        r, p, y = raw[i, 6], raw[i, 7], raw[i, 8] % two_pi
+        euler[i, 0], euler[i, 1], euler[i, 2] = r, p, y
+        # q_nb = qz(-heading) * qx(pitch) * qy(roll)
+        cz, sz = math.cos(-0.5 * y), math.sin(-0.5 * y)
+        cx, sx = math.cos(0.5 * p), math.sin(0.5 * p)
+        cy, sy = math.cos(0.5 * r), math.sin(0.5 * r)
+        q = K.q_mult(cz, 0.0, 0.0, sz, cx, sx, 0.0, 0.0)
+        q = K.q_mult(q[0], q[1], q[2], q[3], cy, 0.0, sy, 0.0)
+        nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        sgn = -1.0 / nq if q[0] < 0.0 else 1.0 / nq
+        q0, q1, q2, q3 = q[0] * sgn, q[1] * sgn, q[2] * sgn, q[3] * sgn
+        q_nb[i, 0], q_nb[i, 1], q_nb[i, 2], q_nb[i, 3] = q0, q1, q2, q3
+        omega[i, 0], omega[i, 1], omega[i, 2] = raw[i, 10], raw[i, 9], -raw[i, 11]
+        # JSBSim gravity (J2 + centrifugal) minus normal gravity, in ENU
+        sl, cl, so, co = math.sin(la), math.cos(la), math.sin(lo), math.cos(lo)
+        R_M, R_N = K.radii(la)
+        x, yy, z = (R_N + hh) * cl * co, (R_N + hh) * cl * so, (R_N * (1.0 - K.E2) + hh) * sl
+        r2 = x * x + yy * yy + z * z
+        z2 = z * z / r2
+        c = 1.5 * _J2 * K.A * K.A / r2
+        k = -_GM / (r2 * math.sqrt(r2))
+        gx = k * x * (1.0 + c * (1.0 - 5.0 * z2)) + w2 * x
+        gy = k * yy * (1.0 + c * (1.0 - 5.0 * z2)) + w2 * yy
+        gz = k * z * (1.0 + c * (3.0 - 5.0 * z2))
+        dgE = -so * gx + co * gy
+        dgN = -sl * co * gx - sl * so * gy + cl * gz
+        dgU = cl * co * gx + cl * so * gy + sl * gz + K.gravity_magnitude(la, hh)
+        C = K.q_to_dcm(q0, q1, q2, q3)
+        f_b[i, 0] = G0 * nxyz[i, 1] + C[0][0] * dgE + C[1][0] * dgN + C[2][0] * dgU
+        f_b[i, 1] = G0 * nxyz[i, 0] + C[0][1] * dgE + C[1][1] * dgN + C[2][1] * dgU
+        f_b[i, 2] = G0 * nxyz[i, 2] + C[0][2] * dgE + C[1][2] * dgN + C[2][2] * dgU
+
+
+def truth_from_raw_fast(raw: np.ndarray, time_s: np.ndarray, n_raw: np.ndarray | None = None) -> dict:
+    """Compiled :func:`truth_from_raw` (same arguments and result, to rounding)."""
+    raw = np.ascontiguousarray(raw, dtype=float)
+    n = raw.shape[0]
+    nxyz = np.ascontiguousarray(raw[:, NX : NZ + 1] if n_raw is None else n_raw, dtype=float)
+    out = {
+        "time_s": np.asarray(time_s, dtype=float),
+        "lat_rad": np.empty(n),
+        "lon_rad": np.empty(n),
+        "h_m": np.empty(n),
+        "v_n": np.empty((n, 3)),
+        "q_nb": np.empty((n, 4)),
+        "euler_rad": np.empty((n, 3)),
+        "omega_ib_b": np.empty((n, 3)),
+        "f_b": np.empty((n, 3)),
+    }
+    _truth_kernel(raw, nxyz, out["lat_rad"], out["lon_rad"], out["h_m"], out["v_n"], out["q_nb"], out["euler_rad"], out["omega_ib_b"], out["f_b"])
+    return out
 
 
 def truth_from_raw(raw: np.ndarray, time_s: np.ndarray, n_raw: np.ndarray | None = None) -> dict:
@@ -227,8 +293,11 @@ class ImuSynthesizer:
             self._carry = buf
             return None, None
         end = 2 * m + 1
-        dtheta, dv, self._a_n = invert_pairs(
-            buf["lat_rad"][:end], buf["lon_rad"][:end], buf["h_m"][:end], buf["v_n"][:end], buf["q_nb"][:end], self._a_n, self.ts
+        dtheta = np.empty((2 * m, 3))
+        dv = np.empty((2 * m, 3))
+        self._a_n = K.invert_pairs(
+            np.ascontiguousarray(buf["lat_rad"][:end]), np.ascontiguousarray(buf["h_m"][:end]),
+            np.ascontiguousarray(buf["v_n"][:end]), np.ascontiguousarray(buf["q_nb"][:end]), self._a_n, self.ts, dtheta, dv,
         )
         released = {k: v[start:end].copy() for k, v in buf.items()}
         imu = {"time_s": buf["time_s"][1:end].copy(), "dtheta_b": dtheta, "dv_b": dv}

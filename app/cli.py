@@ -1,0 +1,176 @@
+"""The ``flightnav`` command line (documented in docs/cli.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+EXIT_FAILURE = 1
+EXIT_ENDED_EARLY = 3  #: the flight ended before its duration (crash, envelope); its file is saved
+
+
+class UserError(Exception):
+    """A problem the user can fix: printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not usage + traceback-looking text
+        sys.stderr.write(f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number of seconds")
+    return v
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="flightnav", description="Pilot-in-the-loop flight simulation for inertial navigation.")
+    p.add_argument("--version", action="store_true", help="print the flightnav and JSBSim versions and exit")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    r = sub.add_parser("run", help="fly a scenario headless and save its flight file")
+    r.add_argument("scenario", help="scenario file, or the name of a shipped one (see 'flightnav scenarios')")
+    r.add_argument("-o", "--output", type=Path, help="flight file to write (default: flights/NAME-YYYYmmdd-HHMMSS.h5)")
+    r.add_argument("--duration", type=_positive_float, metavar="S", help="override the scenario's duration, s")
+    r.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--force", action="store_true", help="overwrite the output file if it exists")
+
+    i = sub.add_parser("info", help="summarize a flight file")
+    i.add_argument("file", type=Path)
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+
+    rc = sub.add_parser("recover", help="turn the .part file of a killed run into a valid flight file")
+    rc.add_argument("file", type=Path, help="the FILE.h5.part left behind")
+    rc.add_argument("-o", "--output", type=Path, help="output file (default: FILE.h5)")
+
+    sub.add_parser("scenarios", help="list the shipped scenarios")
+    return p
+
+
+def _cmd_run(args) -> int:
+    from flightmodel.aircraft import AircraftError
+
+    from .flightfile import FlightFileError
+    from .run import default_output, fly_scenario
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        sc = load_scenario(args.scenario)
+        sc = sc.with_overrides(duration_s=args.duration, seed=args.seed)
+    except ScenarioError as e:
+        raise UserError(str(e)) from None
+    out = args.output or default_output(sc.name)
+    if out.suffix not in (".h5", ".hdf5"):
+        raise UserError(f"output {out}: use a .h5 file name")
+    if out.exists() and not args.force:
+        raise UserError(f"output {out} exists; choose another name with -o or pass --force")
+    try:
+        path, (reason, detail), stats = fly_scenario(sc, out, progress=not args.quiet)
+    except (AircraftError, FlightFileError) as e:
+        raise UserError(str(e)) from None
+    rtf = stats["sim_s"] / stats["wall_s"] if stats["wall_s"] > 0 else float("inf")
+    print(
+        f"flightnav: saved {path}: {sc.aircraft}, {stats['sim_s']:.1f} s flown ({reason}{': ' + detail if detail else ''}), "
+        f"{stats['wall_s']:.1f} s wall, {rtf:.0f}x real time"
+    )
+    if reason == "duration":
+        return 0
+    return 130 if reason == "interrupted" else EXIT_ENDED_EARLY
+
+
+def _cmd_info(args) -> int:
+    from .flightfile import FlightFileError, info
+
+    try:
+        d = info(args.file)
+    except FlightFileError as e:
+        raise UserError(str(e)) from None
+    if args.json:
+        print(json.dumps(d, default=float))
+        return 0
+    s = d["start"]
+    lines = [
+        f"{args.file}: flightnav flight file, format {d['format_version']}, {'complete' if d.get('complete') else 'recovered (incomplete)'}",
+        f"  scenario   {d.get('scenario_name', '')}   aircraft {d['aircraft']}   created {d.get('created_utc', '')}",
+        f"  duration   {d['duration_s']:.1f} s   end: {d['end_reason']}" + (f" ({d['end_detail']})" if d.get("end_detail") else ""),
+        f"  rates      sim {d['sim_rate_hz']} Hz, IMU {d['imu_rate_hz']} Hz   samples {d['samples']}",
+        f"  start      {s['lat_deg']:.6f} deg, {s['lon_deg']:.6f} deg, {s['alt_m']:.1f} m, heading {s['heading_deg']:.1f} deg, {s['airspeed_m_s']:.1f} m/s",
+    ]
+    if "file_size_bytes" in d:
+        lines.append(f"  file size  {d['file_size_bytes'] / 1e6:.1f} MB   events {d.get('events', 0)}")
+    print("\n".join(lines))
+    return 0
+
+
+def _cmd_recover(args) -> int:
+    from .flightfile import FlightFileError, recover
+
+    try:
+        out = recover(args.file, args.output)
+    except FlightFileError as e:
+        raise UserError(str(e)) from None
+    print(f"flightnav: recovered {out}")
+    return 0
+
+
+def _cmd_scenarios(args) -> int:
+    from .scenario import list_scenarios, load_scenario
+
+    for name in list_scenarios():
+        try:
+            sc = load_scenario(name)
+            print(f"{name:20s} {sc.aircraft:8s} {sc.duration_s:8.0f} s  {sc.description}")
+        except Exception as e:  # a broken shipped file should not hide the others
+            print(f"{name:20s} (unreadable: {e})")
+    return 0
+
+
+def main(argv=None) -> int:
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.version:
+        from flightmodel.aircraft import jsbsim_version
+
+        from .run import flightnav_version
+
+        print(f"flightnav {flightnav_version()} (JSBSim {jsbsim_version()})")
+        return 0
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "scenarios": _cmd_scenarios}[args.command]
+    try:
+        return handler(args)
+    except UserError as e:
+        sys.stderr.write(f"flightnav: error: {e}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write("flightnav: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,109 @@
+"""Benchmark: fly the paper scenario through the whole pipeline vs bare JSBSim stepping.
+
+Both are measured in the same invocation, alternating, and the medians of ``--repeat`` runs
+are reported: wall time of ``flightnav run`` (JSBSim, virtual pilot, truth conversion, IMU
+synthesis, flight-file writing in its background process), wall time of bare
+``FGFDMExec.run()`` for the same aircraft and simulated time, their ratio (target <= 1.5),
+peak memory of the run (main process and writer process; target < 1 GB) and file size.
+
+    python bench/run_paper.py                 # the full 18,000 s paper flight, 3 repeats
+    python bench/run_paper.py --duration 600 --repeat 1
+
+Each pipeline run is a fresh ``flightnav run`` subprocess so its peak RSS is its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("JSBSIM_DEBUG", "0")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = r"""
+import json, resource, sys, time
+from app.cli import main
+t0 = time.perf_counter()
+rc = main(["run", sys.argv[1], "-o", sys.argv[2], "--duration", sys.argv[3], "--quiet", "--force"])
+wall = time.perf_counter() - t0
+self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+print("BENCH " + json.dumps({"rc": rc, "wall_s": wall, "rss_main_mb": self_kb / 1024, "rss_writer_mb": child_kb / 1024}))
+"""
+
+BARE = r"""
+import json, math, sys, time
+from app.scenario import load_scenario
+from flightmodel.aircraft import Aircraft
+sc = load_scenario(sys.argv[1]).with_overrides(duration_s=float(sys.argv[2]))
+ac = Aircraft(sc.aircraft, sc.rates.sim_hz)
+ac.initialize(sc.initial, trim=sc.trim, freeze_fuel=sc.freeze_fuel)
+run = ac.fdm.run
+n = int(round(sc.duration_s * sc.rates.sim_hz))
+t0 = time.perf_counter()
+for _ in range(n):
+    run()
+print("BENCH " + json.dumps({"wall_s": time.perf_counter() - t0, "steps": n}))
+"""
+
+
+def _child(code: str, *args: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True)
+    for line in out.stdout.splitlines():
+        if line.startswith("BENCH "):
+            return json.loads(line[6:])
+    raise SystemExit(f"benchmark child failed:\n{out.stdout}\n{out.stderr}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT))
+    from app.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    duration = args.duration or sc.duration_s
+    runs, bares = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.h5"
+        for i in range(args.repeat):
+            bares.append(_child(BARE, args.scenario, str(duration)))
+            r = _child(CHILD, args.scenario, str(out), str(duration))
+            r["file_mb"] = out.stat().st_size / 1e6
+            runs.append(r)
+            print(f"run {i + 1}: pipeline {r['wall_s']:.1f} s, bare JSBSim {bares[-1]['wall_s']:.1f} s, "
+                  f"ratio {r['wall_s'] / bares[-1]['wall_s']:.2f}, rss main {r['rss_main_mb']:.0f} MB writer {r['rss_writer_mb']:.0f} MB, "
+                  f"file {r['file_mb']:.0f} MB, exit {r['rc']}", flush=True)
+    med = statistics.median
+    res = {
+        "scenario": args.scenario,
+        "duration_s": duration,
+        "repeats": args.repeat,
+        "pipeline_wall_s": med(r["wall_s"] for r in runs),
+        "bare_jsbsim_wall_s": med(b["wall_s"] for b in bares),
+        "ratio": med(r["wall_s"] / b["wall_s"] for r, b in zip(runs, bares)),
+        "peak_rss_main_mb": max(r["rss_main_mb"] for r in runs),
+        "peak_rss_writer_mb": max(r["rss_writer_mb"] for r in runs),
+        "file_mb": runs[-1]["file_mb"],
+        "cpu": os.cpu_count(),
+        "when": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    print(json.dumps(res, indent=2))
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,181 @@
+"""Compiled (numba) scalar kernels of the Earth model, quaternion math and the SINS algorithm.
+
+Hot loops that run millions of steps (the IMU synthesis of every flight, SINS replays) use
+these; the numpy functions of :mod:`nav.earth`, :mod:`nav.attitude` and :mod:`nav.sins` are
+their readable reference, and the tests hold the two to agree to rounding. Conventions and
+equations are those modules' (wxyz quaternions, ENU, :mod:`nav.sins` steps 1-6).
+
+Vectors travel as tuples of floats so nothing is allocated per call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import earth as _earth
+
+A = _earth.A
+E2 = _earth.E2
+F = _earth.F
+OMEGA_IE = _earth.OMEGA_IE
+GAMMA_E = _earth.GAMMA_E
+K_SOMIGLIANA = _earth.K_SOMIGLIANA
+M_GRAV = _earth.M_GRAV
+SMALL = 1e-8
+
+
+@njit(cache=True, inline="always")
+def radii(lat):
+    s = math.sin(lat)
+    w = 1.0 - E2 * s * s
+    R_N = A / math.sqrt(w)
+    return R_N * (1.0 - E2) / w, R_N
+
+
+@njit(cache=True, inline="always")
+def gravity_magnitude(lat, h):
+    s2 = math.sin(lat) ** 2
+    g0 = GAMMA_E * (1.0 + K_SOMIGLIANA * s2) / math.sqrt(1.0 - E2 * s2)
+    return g0 * (1.0 - 2.0 / A * (1.0 + F + M_GRAV - 2.0 * F * s2) * h + 3.0 * h * h / (A * A))
+
+
+@njit(cache=True, inline="always")
+def cross(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True, inline="always")
+def q_mult(p0, p1, p2, p3, q0, q1, q2, q3):
+    return (
+        p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
+        p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
+        p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
+        p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0,
+    )
+
+
+@njit(cache=True, inline="always")
+def rv_to_q(x, y, z):
+    a2 = x * x + y * y + z * z
+    a = math.sqrt(a2)
+    if a < SMALL:
+        c = 1.0 - a2 / 8.0
+        s = 0.5 - a2 / 48.0
+    else:
+        c = math.cos(0.5 * a)
+        s = math.sin(0.5 * a) / a
+    return c, s * x, s * y, s * z
+
+
+@njit(cache=True, inline="always")
+def q_to_rv(w, x, y, z):
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 0.5 * SMALL:
+        scale = 2.0 / w if w != 0.0 else 2.0
+    else:
+        scale = 2.0 * math.atan2(n, w) / n
+    return scale * x, scale * y, scale * z
+
+
+@njit(cache=True, inline="always")
+def q_to_dcm(w, x, y, z):
+    return (
+        (w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
+        (2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x)),
+        (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z),
+    )
+
+
+@njit(cache=True, inline="always")
+def solve_I_plus_skew(a0, a1, a2, y0, y1, y2):
+    """Solve ``(I + [a x]) x = y``: ``x = (y - a x y + (a.y) a) / (1 + |a|^2)``."""
+    c0, c1, c2 = cross(a0, a1, a2, y0, y1, y2)
+    ay = a0 * y0 + a1 * y1 + a2 * y2
+    d = 1.0 + a0 * a0 + a1 * a1 + a2 * a2
+    return (y0 - c0 + ay * a0) / d, (y1 - c1 + ay * a1) / d, (y2 - c2 + ay * a2) / d
+
+
+@njit(cache=True, inline="always")
+def midpoint_terms(lat, h, v0, v1, v2, a0, a1, a2, T):
+    """:func:`nav.sins.midpoint_terms` for one interval: (omega_in_n, g_cc, lat_mid, h_mid, v_mid)."""
+    vm0 = v0 + a0 * 0.5 * T
+    vm1 = v1 + a1 * 0.5 * T
+    vm2 = v2 + a2 * 0.5 * T
+    R_M, R_N = radii(lat)
+    lat_m = lat + vm1 / (R_M + h) * 0.5 * T
+    h_m = h + vm2 * 0.5 * T
+    R_Mm, R_Nm = radii(lat_m)
+    wie1 = OMEGA_IE * math.cos(lat_m)
+    wie2 = OMEGA_IE * math.sin(lat_m)
+    wen0 = -vm1 / (R_Mm + h_m)
+    wen1 = vm0 / (R_Nm + h_m)
+    wen2 = vm0 * math.tan(lat_m) / (R_Nm + h_m)
+    c0, c1, c2 = cross(wen0, 2.0 * wie1 + wen1, 2.0 * wie2 + wen2, vm0, vm1, vm2)
+    g = gravity_magnitude(lat_m, h_m)
+    return (wen0, wie1 + wen1, wie2 + wen2), (-c0, -c1, -g - c2), lat_m, h_m
+
+
+@njit(cache=True)
+def invert_pairs(lat, h, v_n, q_nb, a_prev, ts, dtheta, dv):
+    """Compiled :func:`flightmodel.imu.invert_pairs`: fill ``dtheta``, ``dv`` (2m, 3); return the last a_n."""
+    T = 2.0 * ts
+    m = (lat.shape[0] - 1) // 2
+    ap0, ap1, ap2 = a_prev[0], a_prev[1], a_prev[2]
+    for i in range(m):
+        a, b, c = 2 * i, 2 * i + 1, 2 * i + 2
+        if i > 0:
+            ap0 = (v_n[a, 0] - v_n[a - 2, 0]) / T
+            ap1 = (v_n[a, 1] - v_n[a - 2, 1]) / T
+            ap2 = (v_n[a, 2] - v_n[a - 2, 2]) / T
+        w_in, g_cc, _, _ = midpoint_terms(lat[a], h[a], v_n[a, 0], v_n[a, 1], v_n[a, 2], ap0, ap1, ap2, T)
+        z0, z1, z2 = w_in[0] * T, w_in[1] * T, w_in[2] * T
+        qa0, qa1, qa2, qa3 = q_nb[a, 0], -q_nb[a, 1], -q_nb[a, 2], -q_nb[a, 3]
+        r = rv_to_q(z0, z1, z2)
+        t = q_mult(qa0, qa1, qa2, qa3, r[0], r[1], r[2], r[3])
+        t = q_mult(t[0], t[1], t[2], t[3], q_nb[c, 0], q_nb[c, 1], q_nb[c, 2], q_nb[c, 3])
+        ph0, ph1, ph2 = q_to_rv(t[0], t[1], t[2], t[3])
+        r = rv_to_q(0.5 * z0, 0.5 * z1, 0.5 * z2)
+        t = q_mult(qa0, qa1, qa2, qa3, r[0], r[1], r[2], r[3])
+        t = q_mult(t[0], t[1], t[2], t[3], q_nb[b, 0], q_nb[b, 1], q_nb[b, 2], q_nb[b, 3])
+        t10, t11, t12 = q_to_rv(t[0], t[1], t[2], t[3])
+        k = 2.0 / 3.0
+        t20, t21, t22 = solve_I_plus_skew(k * t10, k * t11, k * t12, ph0 - t10, ph1 - t11, ph2 - t12)
+        C = q_to_dcm(q_nb[a, 0], q_nb[a, 1], q_nb[a, 2], q_nb[a, 3])  # C_nb; use its transpose
+        y = solve_I_plus_skew(
+            -0.5 * z0, -0.5 * z1, -0.5 * z2,
+            v_n[c, 0] - v_n[a, 0] - g_cc[0] * T, v_n[c, 1] - v_n[a, 1] - g_cc[1] * T, v_n[c, 2] - v_n[a, 2] - g_cc[2] * T,
+        )
+        dp0 = C[0][0] * y[0] + C[1][0] * y[1] + C[2][0] * y[2]
+        dp1 = C[0][1] * y[0] + C[1][1] * y[1] + C[2][1] * y[2]
+        dp2 = C[0][2] * y[0] + C[1][2] * y[1] + C[2][2] * y[2]
+        y = solve_I_plus_skew(
+            -0.25 * z0, -0.25 * z1, -0.25 * z2,
+            v_n[b, 0] - v_n[a, 0] - g_cc[0] * 0.5 * T, v_n[b, 1] - v_n[a, 1] - g_cc[1] * 0.5 * T, v_n[b, 2] - v_n[a, 2] - g_cc[2] * 0.5 * T,
+        )
+        w10 = C[0][0] * y[0] + C[1][0] * y[1] + C[2][0] * y[2]
+        w11 = C[0][1] * y[0] + C[1][1] * y[1] + C[2][1] * y[2]
+        w12 = C[0][2] * y[0] + C[1][2] * y[1] + C[2][2] * y[2]
+        d10, d11, d12 = solve_I_plus_skew(0.5 * t10, 0.5 * t11, 0.5 * t12, w10, w11, w12)
+        s0, s1, s2 = t10 + t20, t11 + t21, t12 + t22
+        e0, e1, e2 = cross(s0, s1, s2, d10, d11, d12)
+        f0, f1, f2 = cross(d10, d11, d12, t20, t21, t22)
+        d20, d21, d22 = solve_I_plus_skew(
+            0.5 * s0 + k * t10, 0.5 * s1 + k * t11, 0.5 * s2 + k * t12,
+            dp0 - d10 - 0.5 * e0 - k * f0, dp1 - d11 - 0.5 * e1 - k * f1, dp2 - d12 - 0.5 * e2 - k * f2,
+        )
+        dtheta[a, 0], dtheta[a, 1], dtheta[a, 2] = t10, t11, t12
+        dtheta[b, 0], dtheta[b, 1], dtheta[b, 2] = t20, t21, t22
+        dv[a, 0], dv[a, 1], dv[a, 2] = d10, d11, d12
+        dv[b, 0], dv[b, 1], dv[b, 2] = d20, d21, d22
+    last = np.empty(3)
+    if m > 0:
+        for j in range(3):
+            last[j] = (v_n[2 * m, j] - v_n[2 * m - 2, j]) / T
+    else:
+        last[:] = a_prev
+    return last

@@ -1,0 +1,545 @@
+"""Tests of app.flightfile: the flightnav flight file (format version 1)."""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from app import flightfile as ff
+from app.flightfile import (
+    FORMAT,
+    FORMAT_VERSION,
+    BackgroundFlightWriter,
+    FlightFileError,
+    FlightWriter,
+    info,
+    open_flight,
+    recover,
+)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# Deterministic rows, identical whatever the block partition (only exactly rounded + and *),
+# shared with the subprocesses of the SIGKILL tests.
+GEN_SRC = textwrap.dedent(
+    """
+    import numpy as np
+    from app.flightfile import SCHEMA
+
+    META = dict(jsbsim_version="1.3.3", aircraft="c172p", sim_rate_hz=120.0, imu_rate_hz=200.0,
+                pilot_rate_hz=120.0, scenario_name="unit test", scenario_toml="[flight]\\nduration_s = 60\\n",
+                seed=20260509, created_utc="2026-05-09T07:35:25Z", flightnav_version="0.1.0")
+    INITIAL = dict(lat_rad=0.5, lon_rad=2.0, alt_m=1000.0, heading_rad=1.5,
+                   airspeed_m_s=55.0, pitch_rad=0.02, roll_rad=-0.01, on_ground=False)
+    SEEDS = {"pilot": 123, "imu": 456}
+    IMU_ATTRS = {"method": "exact inversion", "pairing": "two-sample"}
+
+    def _rows(group, a, b, time_of):
+        k = np.arange(a, b, dtype=np.float64)
+        out, col = {}, 0
+        for c in SCHEMA[group]:
+            if c.name == "time_s":
+                out["time_s"] = time_of(k)
+                continue
+            w = c.width or 1
+            cols = [k * (0.001 * (col + j + 1)) + (k % 97.0) * 0.125 + (col + j) for j in range(w)]
+            col += w
+            out[c.name] = cols[0] if c.width is None else np.stack(cols, axis=1)
+        return out
+
+    def truth_rows(a, b):
+        return _rows("truth", a, b, lambda k: k / 200.0)
+
+    def imu_rows(a, b):          # row j covers truth rows j..j+1: ends at truth time j+1
+        return _rows("imu", a, b, lambda k: (k + 1.0) / 200.0)
+
+    def pilot_rows(a, b):        # 120 Hz
+        return _rows("pilot", a, b, lambda k: k / 120.0)
+
+    def block(i):
+        # Block i: truth rows 200i..200i+199, the imu rows ending in it, pilot rows within it.
+        return dict(truth=truth_rows(200 * i, 200 * i + 200),
+                    imu=imu_rows(max(0, 200 * i - 1), 200 * i + 199),
+                    pilot=pilot_rows(120 * i, 120 * i + 120))
+    """
+)
+exec(GEN_SRC)  # defines META, INITIAL, SEEDS, IMU_ATTRS, truth_rows, imu_rows, pilot_rows, block
+
+
+def new_writer(path, cls=FlightWriter, **meta_overrides):
+    meta = dict(META, **meta_overrides)
+    return cls(path, meta, INITIAL, SEEDS, IMU_ATTRS, "autopilot")
+
+
+def write_flight(path, n_truth=1000, cls=FlightWriter, pieces=(1, 7, 64, 65, 200, 300), events=True,
+                 flush=True):
+    """Write truth rows 0..n_truth-1, imu rows 0..n_truth-2 and the pilot rows up to the last truth time
+    in irregular blocks; return the writer (not closed)."""
+    w = new_writer(path, cls)
+    k_pilot = int(math.floor((n_truth - 1) / 200.0 * 120.0)) + 1
+    a = i = 0
+    while a < n_truth:
+        b = min(n_truth, a + pieces[i % len(pieces)])
+        i += 1
+        ia, ib = max(0, a - 1), b - 1
+        pa, pb = int(math.ceil(a * 0.6)), min(k_pilot, int(math.ceil(b * 0.6)))
+        w.append(truth=truth_rows(a, b), imu=imu_rows(ia, ib) if ib > ia else None,
+                 pilot=pilot_rows(pa, pb) if pb > pa else None)
+        if flush and i % 3 == 0:
+            w.flush()
+        a = b
+    if events:
+        w.add_event(0.5, "gear", "gear down, 3 green")
+        w.add_event(1.25, "ground impact", "vertical speed -3.2 m/s, ü")
+    return w
+
+
+def dump(path) -> dict:
+    """Every attribute and dataset of an HDF5 file, as comparable Python values."""
+    out = {}
+
+    def visit(name, obj):
+        out[f"{name}@attrs"] = {k: (v.tobytes() if isinstance(v, np.ndarray) else v) for k, v in obj.attrs.items()}
+        if isinstance(obj, h5py.Dataset):
+            data = obj[...]
+            out[name] = (data.dtype.str, data.shape, data.tobytes() if data.dtype.kind != "O" else data.tolist())
+
+    with h5py.File(path, "r") as f:
+        out["/@attrs"] = dict(f.attrs.items())
+        f.visititems(visit)
+    return out
+
+
+def one_line_error(excinfo) -> str:
+    msg = str(excinfo.value)
+    assert msg and "\n" not in msg, repr(msg)
+    return msg
+
+
+# --------------------------------------------------------------------------------------------
+# Writing and reading
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("chunk_rows", [64, ff.CHUNK_ROWS])
+def test_round_trip_bit_for_bit(tmp_path, monkeypatch, chunk_rows):
+    monkeypatch.setattr(ff, "CHUNK_ROWS", chunk_rows)
+    n = 1000
+    path = write_flight(tmp_path / "f.h5", n).close("duration", "reached 5 s\nof flight")
+    assert path == tmp_path / "f.h5"
+    k = int(math.floor((n - 1) / 200.0 * 120.0)) + 1
+    want = {"truth": truth_rows(0, n), "imu": imu_rows(0, n - 1), "pilot": pilot_rows(0, k)}
+    with open_flight(path) as fl:
+        for group, arrays in want.items():
+            for name, a in arrays.items():
+                got = fl[f"{group}/{name}"]
+                assert got.dtype == np.float64 and got.shape == a.shape
+                assert got.tobytes() == a.tobytes(), f"{group}/{name}"
+        assert np.array_equal(fl.read("truth/v_n", 10, 20), want["truth"]["v_n"][10:20])
+        assert fl.events == [(0.5, "gear", "gear down, 3 green"), (1.25, "ground impact", "vertical speed -3.2 m/s, ü")]
+        a = fl.attrs
+        assert a["format"] == FORMAT and a["format_version"] == FORMAT_VERSION == 1
+        for key in ("flightnav_version", "jsbsim_version", "created_utc", "aircraft", "scenario_name",
+                    "scenario_toml", "sim_rate_hz", "imu_rate_hz", "pilot_rate_hz", "seed"):
+            assert a[key] == META[key], key
+        assert (a["complete"], a["end_reason"], a["end_detail"]) == (1, "duration", "reached 5 s of flight")
+        assert a["samples"] == n and a["duration_s"] == want["truth"]["time_s"][-1]
+        assert fl.initial == {**INITIAL, "on_ground": 0}
+        assert fl.seeds == SEEDS and fl.imu_attrs == IMU_ATTRS and fl.pilot_attrs == {"source": "autopilot"}
+        assert fl.dataset_attrs("truth/v_n") == {
+            "unit": "m/s", "frame": "ENU", "columns": "east,north,up",
+            "description": "velocity relative to the Earth, resolved in n"}
+        assert fl.columns("truth/q_nb") == ["w", "x", "y", "z"] and fl.dataset_attrs("truth/q_nb")["unit"] == "1"
+        assert fl.columns("truth/euler_rad") == ["roll", "pitch", "heading"]
+        assert fl.columns("pilot/controls") == ["roll", "pitch", "rudder", "throttle"]
+        for name in fl.names:
+            attrs = fl.dataset_attrs(name)
+            assert {"unit", "frame", "description"} <= set(attrs), name
+            assert ("columns" in attrs) == (len(fl.shape(name)) == 2), name
+        with pytest.raises(KeyError):
+            fl["truth/nope"]
+    with h5py.File(path, "r") as f:  # plain HDF5 reader: layout promised by the docs
+        assert "_tail" not in f
+        for group, cols in ff.SCHEMA.items():
+            for c in cols:
+                ds = f[group][c.name]
+                assert ds.compression == "gzip" and ds.compression_opts == 1 and ds.shuffle, ds.name
+                assert ds.chunks is not None and ds.maxshape[0] is None, ds.name
+
+
+def test_rename_is_atomic(tmp_path):
+    path = tmp_path / "sub" / "dir" / "f.h5"
+    w = write_flight(path, 500)
+    w.flush()
+    assert not path.exists() and (tmp_path / "sub" / "dir" / "f.h5.part").exists()
+    assert w.close("duration") == path
+    assert path.exists() and not (tmp_path / "sub" / "dir" / "f.h5.part").exists()
+
+
+def test_writer_refuses_existing_part(tmp_path):
+    write_flight(tmp_path / "f.h5", 10).abort()
+    with pytest.raises(FlightFileError) as e:
+        new_writer(tmp_path / "f.h5")
+    assert "flightnav recover" in one_line_error(e)
+
+
+def test_append_programming_errors_raise_value_error(tmp_path):
+    w = new_writer(tmp_path / "f.h5")
+    good = block(0)
+    missing = {k: v for k, v in good["truth"].items() if k != "v_n"}
+    with pytest.raises(ValueError, match="lacks v_n"):
+        w.append(truth=missing)
+    with pytest.raises(ValueError, match="unknown"):
+        w.append(truth={**good["truth"], "speed": good["truth"]["h_m"]})
+    with pytest.raises(ValueError, match="rows differ"):
+        w.append(imu={**good["imu"], "time_s": good["imu"]["time_s"][:-1]})
+    with pytest.raises(ValueError, match="shape"):
+        w.append(pilot={**good["pilot"], "controls": good["pilot"]["controls"][:, :3]})
+    # a bad group in the same call writes nothing at all
+    with pytest.raises(ValueError):
+        w.append(truth=good["truth"], imu=missing)
+    assert w.rows == {"truth": 0, "imu": 0, "pilot": 0, "events": 0}
+    with pytest.raises(ValueError):
+        new_writer(tmp_path / "g.h5", colour="red")
+    w.close("duration")
+    with pytest.raises(ValueError):
+        w.append(**good)
+
+
+def test_background_writer_gives_identical_file(tmp_path):
+    a = write_flight(tmp_path / "a.h5", 9000, FlightWriter).close("ground impact", "at t=45 s")
+    w = write_flight(tmp_path / "b.h5", 9000, BackgroundFlightWriter)
+    assert w.pid != os.getpid()
+    b = w.close("ground impact", "at t=45 s")
+    assert b == tmp_path / "b.h5" and not (tmp_path / "b.h5.part").exists()
+    assert dump(a) == dump(b)
+    with pytest.raises(ValueError):
+        w.flush()
+
+
+def test_background_writer_flush_wait_and_abort(tmp_path):
+    w = write_flight(tmp_path / "f.h5", 300, BackgroundFlightWriter)
+    w.flush(wait=True)
+    with h5py.File(tmp_path / "f.h5.part", "r", swmr=True) as f:  # durable once acknowledged
+        assert f["events/time_s"].shape == (2,)
+        assert np.array_equal(f["_tail/truth"][:300, 0], np.arange(300.0))
+    w.abort()
+    assert (tmp_path / "f.h5.part").exists() and not (tmp_path / "f.h5").exists()
+    out = recover(tmp_path / "f.h5.part")
+    assert info(out)["samples"] == 300
+
+
+def test_background_writer_reports_child_errors(tmp_path):
+    write_flight(tmp_path / "x.h5", 10).abort()
+    with pytest.raises(FlightFileError) as e:  # the child fails to create the file
+        new_writer(tmp_path / "x.h5", BackgroundFlightWriter)
+    assert "flightnav recover" in one_line_error(e)
+    w = new_writer(tmp_path / "f.h5", BackgroundFlightWriter)
+    w._send(("no such request",))  # make the child fail
+    with pytest.raises(FlightFileError) as e:
+        w.flush(wait=True)
+    one_line_error(e)
+    with pytest.raises(FlightFileError):
+        w.append(**block(0))
+    with pytest.raises(FlightFileError):
+        w.close("duration")
+    assert w._proc.poll() is not None  # the child has exited
+
+
+# --------------------------------------------------------------------------------------------
+# open_flight errors
+# --------------------------------------------------------------------------------------------
+
+
+def _missing(tmp_path):
+    return tmp_path / "missing.h5"
+
+
+def _text(tmp_path):
+    p = tmp_path / "notes.h5"
+    p.write_text("this is not an HDF5 file\n")
+    return p
+
+
+def _truncated(tmp_path):
+    good = write_flight(tmp_path / "good.h5", 5000).close("duration")
+    p = tmp_path / "truncated.h5"
+    data = good.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    return p
+
+
+def _foreign(tmp_path):
+    p = tmp_path / "foreign.h5"
+    with h5py.File(p, "w") as f:
+        f["x"] = np.arange(10.0)
+        f.attrs["title"] = "someone else's data"
+    return p
+
+
+def _future(tmp_path):
+    p = write_flight(tmp_path / "future.h5", 100).close("duration")
+    with h5py.File(p, "r+") as f:
+        f.attrs["format_version"] = np.int64(2)
+    return p
+
+
+def _part(tmp_path):
+    w = write_flight(tmp_path / "f.h5", 100)
+    w.abort()
+    return tmp_path / "f.h5.part"
+
+
+def _renamed_part(tmp_path):
+    p = tmp_path / "unfinished.h5"
+    os.replace(_part(tmp_path), p)
+    return p
+
+
+@pytest.mark.parametrize("make, words", [
+    (_missing, ["no such flight file"]),
+    (_text, ["not an HDF5 file"]),
+    (_truncated, ["truncated"]),
+    (_foreign, ["not a flightnav flight file"]),
+    (_future, ["version 2", "upgrade flightnav"]),
+    (_part, ["unfinished", "flightnav recover"]),
+    (_renamed_part, ["unfinished", "flightnav recover"]),
+])
+def test_open_flight_errors_are_one_line(tmp_path, make, words):
+    p = make(tmp_path)
+    with pytest.raises(FlightFileError) as e:
+        open_flight(p)
+    msg = one_line_error(e)
+    assert str(p) in msg
+    for w in words:
+        assert w in msg, msg
+    with pytest.raises(FlightFileError):
+        info(p)
+
+
+def test_missing_file_points_at_its_part(tmp_path):
+    write_flight(tmp_path / "f.h5", 10).abort()
+    with pytest.raises(FlightFileError) as e:
+        open_flight(tmp_path / "f.h5")
+    assert "flightnav recover" in one_line_error(e)
+
+
+# --------------------------------------------------------------------------------------------
+# recover
+# --------------------------------------------------------------------------------------------
+
+
+def test_recover_cuts_groups_to_consistent_lengths(tmp_path, monkeypatch):
+    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    w = new_writer(tmp_path / "f.h5")
+    n = 1000                                  # truth rows: 15 whole chunks + 40 rows of scratch
+    w.append(truth=truth_rows(0, 600), imu=imu_rows(0, 700), pilot=pilot_rows(0, 500))
+    w.flush()
+    w.append(truth=truth_rows(600, n), imu=imu_rows(700, 1100), pilot=pilot_rows(500, 900))
+    w.add_event(1.0, "gear", "down")
+    w.add_event(100.0, "late", "after the last truth sample")
+    w.abort()                                 # flushes, keeps the .part
+    part = tmp_path / "f.h5.part"
+    out = recover(part)
+    assert out == tmp_path / "f.h5" and part.exists()
+    t_last = (n - 1) / 200.0
+    k = int(math.floor(t_last * 120.0)) + 1
+    with open_flight(out) as fl:
+        assert fl.shape("truth/time_s") == (n,) and fl.shape("truth/q_nb") == (n, 4)
+        assert fl.shape("imu/dv_b") == (n - 1, 3)
+        assert fl.shape("pilot/controls") == (k, 4)
+        assert fl["pilot/time_s"][-1] <= t_last < (k / 120.0)
+        for name, a in truth_rows(0, n).items():
+            assert fl[f"truth/{name}"].tobytes() == a.tobytes(), name
+        assert fl["imu/dtheta_b"].tobytes() == imu_rows(0, n - 1)["dtheta_b"].tobytes()
+        assert fl.events == [(1.0, "gear", "down")]
+        a = fl.attrs
+        assert (a["complete"], a["end_reason"], a["samples"], a["duration_s"]) == (0, "killed", n, t_last)
+        assert a["end_detail"].startswith("recovered by flightnav recover; last sample t=4.995")
+        assert a["scenario_toml"] == META["scenario_toml"] and fl.seeds == SEEDS
+        assert fl.imu_attrs == IMU_ATTRS and fl.pilot_attrs == {"source": "autopilot"}
+    with h5py.File(out, "r") as f:
+        assert "_tail" not in f and f["truth/v_n"].compression == "gzip"
+    assert not (tmp_path / "f.h5.tmp").exists()
+
+
+def test_recover_refusals(tmp_path):
+    with pytest.raises(FlightFileError) as e:
+        recover(tmp_path / "nothing.h5.part")
+    assert "no such file" in one_line_error(e)
+    part = _part(tmp_path)
+    (tmp_path / "f.h5").write_text("precious")
+    with pytest.raises(FlightFileError) as e:
+        recover(part)
+    assert "already exists" in one_line_error(e)
+    assert (tmp_path / "f.h5").read_text() == "precious"
+    out = recover(part, tmp_path / "other" / "g.h5")
+    assert open_flight(out).attrs["samples"] == 100
+    new_writer(tmp_path / "empty.h5").abort()
+    with pytest.raises(FlightFileError) as e:
+        recover(tmp_path / "empty.h5.part")
+    assert "no truth samples" in one_line_error(e)
+    with pytest.raises(FlightFileError) as e:
+        recover(_foreign(tmp_path), tmp_path / "x.h5")
+    assert "not a flightnav flight file" in one_line_error(e)
+
+
+KILL_SCRIPT = GEN_SRC + textwrap.dedent(
+    """
+    import sys
+    from app.flightfile import FlightWriter, BackgroundFlightWriter
+    cls = BackgroundFlightWriter if sys.argv[2] == "background" else FlightWriter
+    w = cls(sys.argv[1], META, INITIAL, SEEDS, IMU_ATTRS, "autopilot")
+    print("pid", getattr(w, "pid", 0), flush=True)
+    i = 0
+    while True:
+        w.append(**block(i))
+        w.flush()
+        i += 1
+        print("flushed", 200 * i, flush=True)
+        if i == 30:
+            print("ready", flush=True)
+    """
+)
+
+
+def _run_until_ready(tmp_path, mode):
+    """Start the writer script; return (process, writer child pid, truth rows flushed at 'ready')."""
+    script = tmp_path / "kill_me.py"
+    script.write_text(KILL_SCRIPT)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path / "f.h5"), mode], stdout=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
+    child_pid, flushed, deadline = 0, 0, time.monotonic() + 60
+    try:
+        for line in proc.stdout:
+            word, _, value = line.partition(" ")
+            if word == "pid":
+                child_pid = int(value)
+            elif word == "flushed":
+                flushed = int(value)
+            elif word.strip() == "ready":
+                return proc, child_pid, flushed
+            assert time.monotonic() < deadline
+        raise AssertionError(f"writer script ended early with code {proc.wait()}")
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stdout.close()
+        raise
+
+
+def _check_recovered(part, flushed_rows):
+    out = recover(part)
+    with open_flight(out) as fl:
+        n = fl.shape("truth/time_s")[0]
+        assert n >= flushed_rows
+        for name, a in truth_rows(0, n).items():
+            assert fl[f"truth/{name}"].tobytes() == a.tobytes(), name
+        assert fl.shape("imu/time_s")[0] == n - 1
+        assert fl["imu/dv_b"].tobytes() == imu_rows(0, n - 1)["dv_b"].tobytes()
+        assert fl["pilot/time_s"][-1] <= fl["truth/time_s"][-1]
+        assert fl.attrs["complete"] == 0 and fl.attrs["end_reason"] == "killed" and fl.attrs["samples"] == n
+    d = info(out)
+    assert d["complete"] is False and d["samples"] == n and d["end_reason"] == "killed"
+    assert d["duration_s"] == (n - 1) / 200.0
+    return n
+
+
+def test_sigkill_mid_write_then_recover(tmp_path):
+    proc, _, flushed = _run_until_ready(tmp_path, "plain")
+    try:
+        time.sleep(0.05)                      # let it write on: the kill lands mid-append or mid-flush
+        for line in iter(proc.stdout.readline, ""):  # rows flushed up to the kill
+            if line.startswith("flushed"):
+                flushed = int(line.split()[1])
+                if flushed >= 6000 + 200 * 10:
+                    break
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stdout.close()
+    assert proc.returncode == -signal.SIGKILL
+    part = tmp_path / "f.h5.part"
+    assert part.exists() and not (tmp_path / "f.h5").exists()
+    with pytest.raises(FlightFileError) as e:
+        open_flight(part)
+    assert "flightnav recover" in one_line_error(e)
+    with pytest.raises(OSError):
+        h5py.File(part, "r")                  # what a plain reader sees: the writer never closed
+    n = _check_recovered(part, flushed)
+    assert n >= 8000
+
+
+def test_sigkill_of_background_writer_parent_loses_nothing_sent(tmp_path):
+    proc, child, sent = _run_until_ready(tmp_path, "background")
+    try:
+        assert child > 0
+        os.kill(proc.pid, signal.SIGKILL)    # the parent only: the child must drain and close the .part
+        proc.wait()
+        for line in proc.stdout:             # lines printed before the kill
+            if line.startswith("flushed"):
+                sent = int(line.split()[1])
+        deadline = time.monotonic() + 30
+        while _alive(child):
+            assert time.monotonic() < deadline, "writer child did not exit after its parent died"
+            time.sleep(0.05)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+        proc.stdout.close()
+    part = tmp_path / "f.h5.part"
+    with h5py.File(part, "r") as f:          # closed cleanly: a plain reader opens it
+        assert "complete" not in f.attrs
+    n = _check_recovered(part, sent)
+    assert n == sent                           # everything sent was written, nothing more
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+# --------------------------------------------------------------------------------------------
+# info
+# --------------------------------------------------------------------------------------------
+
+
+def test_info_fields(tmp_path):
+    path = write_flight(tmp_path / "f.h5", 1000).close("duration", "", duration_s=5.0)
+    d = info(path)
+    assert d["format_version"] == 1 and d["aircraft"] == "c172p" and d["scenario_name"] == "unit test"
+    assert d["duration_s"] == 5.0 and d["samples"] == 1000 and d["imu_samples"] == 999
+    assert d["sim_rate_hz"] == 120.0 and d["imu_rate_hz"] == 200.0 and d["pilot_rate_hz"] == 120.0
+    assert d["end_reason"] == "duration" and d["complete"] is True
+    assert d["created_utc"] == "2026-05-09T07:35:25Z" and d["seed"] == 20260509
+    assert d["file_size_bytes"] == path.stat().st_size > 0
+    assert d["events"] == 2
+    s = d["start"]
+    assert s["lat_deg"] == pytest.approx(math.degrees(0.5)) and s["lon_deg"] == pytest.approx(math.degrees(2.0))
+    assert s["alt_m"] == 1000.0 and s["heading_deg"] == pytest.approx(math.degrees(1.5))
+    assert s["airspeed_m_s"] == 55.0 and s["on_ground"] is False
+
+
+def test_defaults_for_created_utc_and_version(tmp_path):
+    meta = {k: v for k, v in META.items() if k not in ("created_utc", "flightnav_version")}
+    p = FlightWriter(tmp_path / "f.h5", meta, INITIAL, SEEDS, IMU_ATTRS, "joystick").close("quit")
+    d = info(p)
+    assert d["created_utc"].endswith("Z") and len(d["created_utc"]) == 20
+    assert d["flightnav_version"] and d["samples"] == 0 and d["duration_s"] == 0.0
