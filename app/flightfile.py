@@ -33,6 +33,7 @@ import datetime as _dt
 import math
 import os
 import pathlib
+import select
 import signal
 import socket
 import subprocess
@@ -105,6 +106,11 @@ class Column:
         One-line meaning.
     kind : str
         "f8" for float64, "str" for variable-length UTF-8 strings.
+    compress : bool
+        gzip + shuffle this dataset. Only where it pays: times, controls and positions
+        compress to 2-35% at 100-600 MB/s; the noisy float channels (velocities, attitude,
+        rates, increments) only to 65-80% at ~60 MB/s, which would cost ~10 s of CPU on a
+        5-hour flight, so they are stored chunked but unfiltered.
     """
 
     name: str
@@ -114,6 +120,7 @@ class Column:
     columns: str
     description: str
     kind: str = "f8"
+    compress: bool = True
 
 
 SCHEMA: dict[str, tuple[Column, ...]] = {
@@ -122,21 +129,21 @@ SCHEMA: dict[str, tuple[Column, ...]] = {
         Column("lat_rad", None, "rad", "", "", "geodetic latitude, WGS-84, north positive"),
         Column("lon_rad", None, "rad", "", "", "longitude, east positive"),
         Column("h_m", None, "m", "", "", "height above the WGS-84 ellipsoid"),
-        Column("v_n", 3, "m/s", "ENU", "east,north,up", "velocity relative to the Earth, resolved in n"),
+        Column("v_n", 3, "m/s", "ENU", "east,north,up", "velocity relative to the Earth, resolved in n", compress=False),
         Column("q_nb", 4, "1", "", "w,x,y,z",
-               "attitude quaternion (Hamilton, scalar first) taking body RFU to nav ENU: x_n = q_nb x_b q_nb*"),
+               "attitude quaternion (Hamilton, scalar first) taking body RFU to nav ENU: x_n = q_nb x_b q_nb*", compress=False),
         Column("euler_rad", 3, "rad", "", "roll,pitch,heading",
-               "Euler angles, C_nb = Rz(-heading) Rx(pitch) Ry(roll); heading true, clockwise from north"),
+               "Euler angles, C_nb = Rz(-heading) Rx(pitch) Ry(roll); heading true, clockwise from north", compress=False),
         Column("omega_ib_b", 3, "rad/s", "RFU", "right,forward,up",
-               "angular rate of the body relative to inertial space, resolved in b"),
-        Column("f_b", 3, "m/s^2", "RFU", "right,forward,up", "specific force, resolved in b"),
+               "angular rate of the body relative to inertial space, resolved in b", compress=False),
+        Column("f_b", 3, "m/s^2", "RFU", "right,forward,up", "specific force, resolved in b", compress=False),
     ),
     "imu": (
         Column("time_s", None, "s", "", "", "end time of each IMU interval"),
         Column("dtheta_b", 3, "rad", "RFU", "right,forward,up",
-               "angle increment over the interval (integral of omega_ib_b in the moving body frame)"),
+               "angle increment over the interval (integral of omega_ib_b in the moving body frame)", compress=False),
         Column("dv_b", 3, "m/s", "RFU", "right,forward,up",
-               "velocity increment over the interval (integral of f_b in the moving body frame)"),
+               "velocity increment over the interval (integral of f_b in the moving body frame)", compress=False),
     ),
     "pilot": (
         Column("time_s", None, "s", "", "", "simulation time of each control sample (simulation rate)"),
@@ -310,6 +317,32 @@ def _check_block(group: str, block: Mapping | None) -> tuple[dict[str, np.ndarra
     return arrays, int(rows or 0)
 
 
+def _pack(group: str, arrays: dict[str, np.ndarray], n: int) -> np.ndarray:
+    """Columns of one group's block side by side in one (n, width) float64 array."""
+    cols = SCHEMA[group]
+    width = sum(c.width or 1 for c in cols)
+    out = np.empty((n, width))
+    j = 0
+    for c in cols:
+        w = c.width or 1
+        out[:, j:j + w] = arrays[c.name].reshape(n, w)
+        j += w
+    return out
+
+
+def _unpack(group: str, data: bytes, n: int) -> dict[str, np.ndarray]:
+    """Inverse of :func:`_pack` (views into ``data``)."""
+    cols = SCHEMA[group]
+    width = sum(c.width or 1 for c in cols)
+    a = np.frombuffer(data, dtype=np.float64).reshape(n, width)
+    out, j = {}, 0
+    for c in cols:
+        w = c.width or 1
+        out[c.name] = a[:, j] if c.width is None else a[:, j:j + w]
+        j += w
+    return out
+
+
 def _check_event(time_s, kind, detail) -> tuple[float, str, str]:
     t = float(_convert(time_s, float, "time_s"))
     return t, _convert(kind, str, "kind"), _convert(detail, str, "detail")
@@ -334,7 +367,7 @@ def _create_datasets(f: h5py.File) -> dict[str, dict[str, h5py.Dataset]]:
             else:
                 ds = g.create_dataset(
                     c.name, shape=(0,) + tail, maxshape=(None,) + tail, dtype="f8",
-                    chunks=(rows,) + tail, fillvalue=np.nan, **_COMPRESSION,
+                    chunks=(rows,) + tail, fillvalue=np.nan, **(_COMPRESSION if c.compress else {}),
                 )
             ds.attrs["unit"] = c.unit
             ds.attrs["frame"] = c.frame
@@ -790,6 +823,11 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
             try:
                 if op == "append":
                     w._write_blocks(msg[1])
+                elif op == "append_packed":
+                    blocks = {}
+                    for g, n in msg[1]:
+                        blocks[g] = (_unpack(g, conn.recv_bytes(), n), n)
+                    w._write_blocks(blocks)
                 elif op == "event":
                     w._write_event(*msg[1:])
                 elif op == "flush":
@@ -876,6 +914,9 @@ class BackgroundFlightWriter:
             raise FlightFileError(f"{self.part_path}: cannot start the background writer ({_h5err(exc)}); use FlightWriter instead") from None
         theirs.close()
         self._conn = Connection(ours.detach())
+        # one poll object, reused: Connection.poll(0) builds a selector per call (~30 us)
+        self._poller = select.poll()
+        self._poller.register(self._conn.fileno(), select.POLLIN)
         with _atexit_lock:
             if not _atexit_registered:
                 atexit.register(_close_live_writers)
@@ -920,7 +961,7 @@ class BackgroundFlightWriter:
             raise ValueError(f"flight writer for {self.path} is closed")
         if self._error is None:
             try:
-                while self._conn.poll(0):
+                while self._poller.poll(0):
                     kind, payload = self._conn.recv()
                     if kind == "error":
                         self._error = payload
@@ -981,7 +1022,15 @@ class BackgroundFlightWriter:
         blocks = {g: b for g, b in blocks.items() if b is not None and b[1] > 0}
         if not blocks:
             return
-        self._send(("append", blocks))
+        # One packed (rows, columns) float64 buffer per group, sent as raw bytes rather than
+        # a pickled dict of arrays.
+        packed = {g: _pack(g, *b) for g, b in blocks.items()}
+        self._send(("append_packed", tuple((g, b[1]) for g, b in blocks.items())))
+        try:
+            for g in blocks:
+                self._conn.send_bytes(packed[g])
+        except (BrokenPipeError, EOFError, OSError):
+            raise self._died() from None
         for g, b in blocks.items():
             self._rows[g] += b[1]
 

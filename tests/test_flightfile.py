@@ -173,7 +173,10 @@ def test_round_trip_bit_for_bit(tmp_path, monkeypatch, chunk_rows):
         for group, cols in ff.SCHEMA.items():
             for c in cols:
                 ds = f[group][c.name]
-                assert ds.compression == "gzip" and ds.compression_opts == 1 and ds.shuffle, ds.name
+                if c.compress:
+                    assert ds.compression == "gzip" and ds.compression_opts == 1 and ds.shuffle, ds.name
+                else:
+                    assert ds.compression is None, ds.name
                 assert ds.chunks is not None and ds.maxshape[0] is None, ds.name
 
 
@@ -369,7 +372,7 @@ def test_recover_cuts_groups_to_consistent_lengths(tmp_path, monkeypatch):
         assert a["scenario_toml"] == META["scenario_toml"] and fl.seeds == SEEDS
         assert fl.imu_attrs == IMU_ATTRS and fl.pilot_attrs == {"source": "autopilot"}
     with h5py.File(out, "r") as f:
-        assert "_tail" not in f and f["truth/v_n"].compression == "gzip"
+        assert "_tail" not in f and f["truth/lat_rad"].compression == "gzip" and f["truth/v_n"].compression is None
     assert not (tmp_path / "f.h5.tmp").exists()
 
 
