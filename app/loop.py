@@ -233,7 +233,7 @@ class FlightLoop:
         self._ctl_runs = []
         self._ctl_count = 0
         # keep the rows not yet used (the last one, for its successor's load factors)
-        self._rows = rows[usable:]
+        del rows[:usable]  # in place: advance() holds a bound append of this list
         self._row0 = self._row0 + usable
         if truth is not None:
             self.released_duration_s = float(truth["time_s"][-1])

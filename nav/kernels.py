@@ -179,3 +179,79 @@ def invert_pairs(lat, h, v_n, q_nb, a_prev, ts, dtheta, dv):
     else:
         last[:] = a_prev
     return last
+
+
+@njit(cache=True)
+def sins_pairs(dtheta, dv, lat0, lon0, h0, v0, q0, ts, h_aid, pos, vel, quat):
+    """Compiled :class:`nav.sins.ReferenceSINS`: run every pair of increments.
+
+    Parameters
+    ----------
+    dtheta, dv : (2m, 3)
+        Increments, rad and m/s, body frame; pairs start at row 0.
+    lat0, lon0, h0 : float
+        Initial position, rad, rad, m.
+    v0 : (3,)
+        Initial ENU velocity, m/s.
+    q0 : (4,)
+        Initial ``q_nb``, wxyz.
+    ts : float
+        IMU interval, s.
+    h_aid : (m,) or (0,)
+        Height to impose after each update (m): a height aid for long unaided runs; an empty
+        array leaves the vertical channel free.
+    pos, vel, quat : (m, 3), (m, 3), (m, 4)
+        Outputs: position (lat, lon, h), velocity and attitude at each pair end.
+    """
+    T = 2.0 * ts
+    m = dtheta.shape[0] // 2
+    la, lo, hh = lat0, lon0, h0
+    v_0, v_1, v_2 = v0[0], v0[1], v0[2]
+    q_0, q_1, q_2, q_3 = q0[0], q0[1], q0[2], q0[3]
+    a0 = a1 = a2 = 0.0
+    k = 2.0 / 3.0
+    for i in range(m):
+        x1, y1, z1 = dtheta[2 * i, 0], dtheta[2 * i, 1], dtheta[2 * i, 2]
+        x2, y2, z2 = dtheta[2 * i + 1, 0], dtheta[2 * i + 1, 1], dtheta[2 * i + 1, 2]
+        u1, w1, s1 = dv[2 * i, 0], dv[2 * i, 1], dv[2 * i, 2]
+        u2, w2, s2 = dv[2 * i + 1, 0], dv[2 * i + 1, 1], dv[2 * i + 1, 2]
+        w_in, g_cc, lat_m, h_m = midpoint_terms(la, hh, v_0, v_1, v_2, a0, a1, a2, T)
+        # coning and sculling
+        c0, c1, c2 = cross(x1, y1, z1, x2, y2, z2)
+        ph0, ph1, ph2 = x1 + x2 + k * c0, y1 + y2 + k * c1, z1 + z2 + k * c2
+        st0, st1, st2 = x1 + x2, y1 + y2, z1 + z2
+        sv0, sv1, sv2 = u1 + u2, w1 + w2, s1 + s2
+        r0, r1, r2 = cross(st0, st1, st2, sv0, sv1, sv2)
+        e0, e1, e2 = cross(x1, y1, z1, u2, w2, s2)
+        f0, f1, f2 = cross(u1, w1, s1, x2, y2, z2)
+        d0 = sv0 + 0.5 * r0 + k * (e0 + f0)
+        d1 = sv1 + 0.5 * r1 + k * (e1 + f1)
+        d2 = sv2 + 0.5 * r2 + k * (e2 + f2)
+        C = q_to_dcm(q_0, q_1, q_2, q_3)
+        fn0 = (C[0][0] * d0 + C[0][1] * d1 + C[0][2] * d2) / T
+        fn1 = (C[1][0] * d0 + C[1][1] * d1 + C[1][2] * d2) / T
+        fn2 = (C[2][0] * d0 + C[2][1] * d1 + C[2][2] * d2) / T
+        z0, zz1, zz2 = w_in[0] * T, w_in[1] * T, w_in[2] * T
+        cz0, cz1, cz2 = cross(z0, zz1, zz2, fn0, fn1, fn2)
+        a0 = fn0 - 0.5 * cz0 + g_cc[0]
+        a1 = fn1 - 0.5 * cz1 + g_cc[1]
+        a2 = fn2 - 0.5 * cz2 + g_cc[2]
+        nv0, nv1, nv2 = v_0 + a0 * T, v_1 + a1 * T, v_2 + a2 * T
+        R_M, R_N = radii(lat_m)
+        la_new = la + 0.5 * (v_1 + nv1) / (R_M + h_m) * T
+        lo = lo + 0.5 * (v_0 + nv0) / ((R_N + h_m) * math.cos(lat_m)) * T
+        hh = hh + 0.5 * (v_2 + nv2) * T
+        la = la_new
+        if h_aid.shape[0] > 0:
+            hh = h_aid[i]
+        v_0, v_1, v_2 = nv0, nv1, nv2
+        rq = rv_to_q(-z0, -zz1, -zz2)
+        t = q_mult(rq[0], rq[1], rq[2], rq[3], q_0, q_1, q_2, q_3)
+        pq = rv_to_q(ph0, ph1, ph2)
+        t = q_mult(t[0], t[1], t[2], t[3], pq[0], pq[1], pq[2], pq[3])
+        nq = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3])
+        sg = -1.0 / nq if t[0] < 0.0 else 1.0 / nq
+        q_0, q_1, q_2, q_3 = t[0] * sg, t[1] * sg, t[2] * sg, t[3] * sg
+        pos[i, 0], pos[i, 1], pos[i, 2] = la, lo, hh
+        vel[i, 0], vel[i, 1], vel[i, 2] = v_0, v_1, v_2
+        quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3] = q_0, q_1, q_2, q_3
