@@ -430,8 +430,34 @@ def _create_tail(f: h5py.File, rows: int) -> dict[str, h5py.Dataset]:
         "scratch of an unfinished .part: rows of each group's last, incomplete chunk, overwritten "
         "in place at each flush; columns: row index, the group's datasets in schema order, row index; "
         "removed at close")
-    return {grp: g.create_dataset(grp, shape=(rows, _tail_width(grp)), dtype="f8", fillvalue=np.nan)
-            for grp in _ROW_GROUPS}
+    out = {}
+    for grp in _ROW_GROUPS:
+        ds = g.create_dataset(grp, shape=(rows, _tail_width(grp)), dtype="f8", fillvalue=np.nan)
+        ds[...] = np.nan  # allocate its storage now, so its address is on disk before SWMR starts
+        out[grp] = ds
+    return out
+
+
+def _create_part(part: pathlib.Path) -> h5py.File:
+    """Create a ``.part`` with no sieve buffer.
+
+    Raw data of contiguous datasets (the ``/_tail`` scratch) then goes to the operating
+    system at each write, so :meth:`FlightWriter.flush` needs a whole-file flush (~0.5 ms:
+    every dataset's metadata) only after whole chunks were written, not every second.
+    """
+    fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_V110, h5py.h5f.LIBVER_V110)
+    fapl.set_sieve_buf_size(0)
+    fid = h5py.h5f.create(os.fsencode(str(part)), h5py.h5f.ACC_EXCL, fapl=fapl)
+    return h5py.File(fid)
+
+
+def _write_rows(ds: h5py.Dataset, start: int, rows: np.ndarray) -> None:
+    """``ds[start:start+len(rows)] = rows`` through the low-level API (h5py's slicing costs ~0.1 ms)."""
+    fspace = ds.id.get_space()
+    fspace.select_hyperslab((start, 0), rows.shape)
+    mspace = h5py.h5s.create_simple(rows.shape)
+    ds.id.write(mspace, fspace, np.ascontiguousarray(rows, dtype=np.float64))
 
 
 class FlightWriter:
@@ -496,7 +522,7 @@ class FlightWriter:
             raise FlightFileError(f"{part.parent}: cannot create the directory ({_h5err(exc)}); choose another output path") from None
         self._chunk = CHUNK_ROWS
         try:
-            self._f = h5py.File(part, "w-", libver=LIBVER)
+            self._f = _create_part(part)
             self._ds = _create_datasets(self._f)
             self._tail = _create_tail(self._f, self._chunk)
             _write_attrs(self._f, header)
@@ -615,6 +641,7 @@ class FlightWriter:
         except OSError as exc:
             raise self._failed("writing an event", exc) from None
         self._events = n + 1
+        self._chunks_unflushed = True  # an event's row is metadata too: flush it at the next flush()
 
     def flush(self, wait: bool = True) -> None:
         """Flush to the file: a SIGKILL after this call loses nothing appended before it.
@@ -634,9 +661,9 @@ class FlightWriter:
             for group in _ROW_GROUPS:
                 a, b = self._ntail[group], self._nbuf[group]
                 if b > a:
-                    self._tail[group][a:b] = self._tail_rows(group, a, b)
+                    # straight to the OS (no sieve buffer, storage allocated at creation)
+                    _write_rows(self._tail[group], a, self._tail_rows(group, a, b))
                     self._ntail[group] = b
-            self._f.flush()
         except OSError as exc:
             raise self._failed("flushing", exc) from None
 

@@ -185,6 +185,10 @@ ENVELOPES = {
 DEFAULT_ENVELOPE = Envelope(max_cas_m_s=400.0, max_nz=12.0, min_nz=-6.0)
 
 
+#: Below this height above ground the gear and structure contacts are polled, m.
+CONTACT_CHECK_AGL_M = 50.0
+
+
 class AircraftError(Exception):
     """A problem with the aircraft model or its initial conditions (one-line message)."""
 
@@ -460,7 +464,8 @@ class Aircraft:
         sink = -s.climb_rate_m_s
         if s.h_agl_m < -1.0:
             return "ground impact", f"below the terrain at {s.h_agl_m:.1f} m AGL, sinking {sink:.1f} m/s"
-        if not self.on_ground_start and self.contacts() > 0:
+        # contact points sit within metres of the CG: poll them only near the ground
+        if not self.on_ground_start and s.h_agl_m < CONTACT_CHECK_AGL_M and self.contacts() > 0:
             return (
                 "ground impact",
                 f"touched the ground at {s.airspeed_m_s:.1f} m/s, sinking {sink:.1f} m/s, bank {math.degrees(s.roll_rad):.0f} deg",
