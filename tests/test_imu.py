@@ -124,3 +124,36 @@ def test_parked_aircraft_senses_gravity_and_earth_rate():
     assert np.allclose(w, C_bn @ earth.omega_ie_n(truth["lat_rad"][-1]), atol=1e-2 * earth.OMEGA_IE)
     # the truth rates say the same
     assert np.linalg.norm(truth["omega_ib_b"][-1]) == pytest.approx(earth.OMEGA_IE, rel=1e-2)
+
+
+def test_compiled_kernels_match_the_numpy_reference(wobbly):
+    from flightmodel.imu import invert_pairs, truth_from_raw_fast
+    from nav import kernels as K
+
+    truth, imu, _, _ = wobbly
+    n = 4001
+    a_prev = np.array([1e-3, -2e-3, 5e-4])
+    args = [truth[k][:n] for k in ("lat_rad", "lon_rad", "h_m", "v_n", "q_nb")]
+    d1, v1, last1 = invert_pairs(*args, a_prev, 1 / 200)
+    d2, v2 = np.empty_like(d1), np.empty_like(v1)
+    last2 = K.invert_pairs(args[0], args[2], np.ascontiguousarray(args[3]), np.ascontiguousarray(args[4]), a_prev, 1 / 200, d2, v2)
+    assert np.allclose(d1, d2, rtol=1e-12, atol=1e-17) and np.allclose(v1, v2, rtol=1e-12, atol=1e-16)
+    assert np.allclose(last1, last2, rtol=1e-12)
+    # the truth conversion, on rows with large attitudes too
+    rng = np.random.default_rng(3)
+    ac = Aircraft("c172p", 200)
+    ac.initialize(PAPER_IC)
+    raw = np.array([ac.step() for _ in range(500)])
+    raw[:, 6:9] += rng.uniform(-1, 1, (500, 3)) * [3.0, 1.4, 3.0]
+    a, b = truth_from_raw(raw, np.arange(500) / 200), truth_from_raw_fast(raw, np.arange(500) / 200)
+    for k in a:
+        assert np.allclose(a[k], b[k], rtol=1e-13, atol=1e-14), k
+    # the compiled SINS against the reference SINS
+    m = 300
+    pos, vel, quat = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 4))
+    K.sins_pairs(imu["dtheta_b"][: 2 * m], imu["dv_b"][: 2 * m], truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0], truth["v_n"][0], truth["q_nb"][0], 1 / 200, np.empty(0), pos, vel, quat)
+    s = ReferenceSINS(truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0], truth["v_n"][0], truth["q_nb"][0], 1 / 200)
+    for i in range(m):
+        p, v, q = s.update(*(imu["dtheta_b"][2 * i : 2 * i + 2]), *(imu["dv_b"][2 * i : 2 * i + 2]))
+    assert np.allclose(pos[-1, :2], p[:2], rtol=0, atol=1e-13) and abs(pos[-1, 2] - p[2]) < 1e-9
+    assert np.allclose(vel[-1], v, atol=1e-12) and np.allclose(quat[-1], q, atol=1e-14)
