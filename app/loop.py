@@ -142,8 +142,8 @@ class FlightLoop:
                 break
             if k % pilot_div == 0:
                 st = ac.state(self._last_row)
+                why = ac.end_reason(st, self._state)
                 self._state = st
-                why = ac.end_reason(st)
                 if why is not None:
                     self.end = why
                     break

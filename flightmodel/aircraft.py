@@ -450,8 +450,11 @@ class Aircraft:
         """Number of contact points (gear or structure) touching the ground."""
         return sum(1 for w in self._wow if w() > 0.5)
 
-    def end_reason(self, s: AircraftState) -> tuple[str, str] | None:
+    def end_reason(self, s: AircraftState, before: AircraftState | None = None) -> tuple[str, str] | None:
         """Why the flight cannot go on, or None: ``(reason, one-line detail)``.
+
+        ``before`` is the state one pilot tick earlier: a ground impact is described by it
+        (speed, sink rate and bank before JSBSim's contact forces changed them).
 
         Checks, in order: non-finite state (numerical divergence); ground contact of an
         aircraft that started airborne, or below-terrain height (ground impact; JSBSim would
@@ -461,14 +464,15 @@ class Aircraft:
         vals = (s.lat_rad, s.h_m, s.airspeed_m_s, s.roll_rad, s.nz)
         if not all(math.isfinite(v) for v in vals):
             return "divergence", "JSBSim state is not finite"
-        sink = -s.climb_rate_m_s
+        b = before if before is not None else s
         if s.h_agl_m < -1.0:
-            return "ground impact", f"below the terrain at {s.h_agl_m:.1f} m AGL, sinking {sink:.1f} m/s"
+            return "ground impact", f"below the terrain at {s.h_agl_m:.1f} m AGL, sinking {-b.climb_rate_m_s:.1f} m/s"
         # contact points sit within metres of the CG: poll them only near the ground
         if not self.on_ground_start and s.h_agl_m < CONTACT_CHECK_AGL_M and self.contacts() > 0:
             return (
                 "ground impact",
-                f"touched the ground at {s.airspeed_m_s:.1f} m/s, sinking {sink:.1f} m/s, bank {math.degrees(s.roll_rad):.0f} deg",
+                f"hit the ground at {b.airspeed_m_s:.1f} m/s airspeed, sinking {-b.climb_rate_m_s:.1f} m/s, "
+                f"pitch {math.degrees(b.pitch_rad):.0f} deg, bank {math.degrees(b.roll_rad):.0f} deg",
             )
         e = self.envelope
         if s.calibrated_airspeed_m_s > e.max_cas_m_s:

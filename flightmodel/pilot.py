@@ -22,7 +22,8 @@ Sources here:
 
 The virtual pilot
 -----------------
-Cascaded loops, outer to inner, all in plain Python floats (one call costs ~8-10 µs)::
+Cascaded loops, outer to inner, all in plain Python floats (one call costs ~3 µs when hot, ~5-8 µs
+inside a flight loop, where the JSBSim steps in between leave the caches cold)::
 
     heading error ─> turn-rate command ψ̇c = kψ·Δψ + ∫ ─> bank command φc = atan(V·ψ̇c/g)
     bank error    ─> roll-rate command pc = kφ·Δφ (|pc| ≤ p_max)
@@ -89,6 +90,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import operator
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -407,6 +409,46 @@ MIN_AIRSPEED_M_S = 15.0
 WOBBLE_PITCH_RATIO = (1.0 + math.sqrt(5.0)) / 2.0
 _NOISE_BLOCK = 3 * 1024
 
+# -- hot-path helpers of VirtualPilot.controls ----------------------------------------------
+_PI = math.pi
+_I_PSI_LIM = 0.2 * _DEG  # rad/s, limit of the heading integrator
+_ONE_DEG = 1.0 * _DEG  # rad, a turn ends this close to its heading
+_asin = math.asin
+_atan = math.atan
+_sin = math.sin
+_cos = math.cos
+_tan = math.tan
+_sqrt = math.sqrt
+#: What the pilot reads from an AircraftState, in one C call (by field name, so it does not
+#: depend on the field order); :data:`_PILOT_VIEW_ATTRS` for states that are not tuples.
+_PILOT_VIEW_FIELDS = ("t_s", "h_m", "v_n", "roll_rad", "pitch_rad", "heading_rad", "p", "q", "r", "nz",
+                      "airspeed_m_s", "calibrated_airspeed_m_s", "beta_rad")
+_PILOT_VIEW = operator.itemgetter(*(AircraftState._fields.index(n) for n in _PILOT_VIEW_FIELDS))
+_PILOT_VIEW_ATTRS = operator.attrgetter(*_PILOT_VIEW_FIELDS)
+#: Controls built without the NamedTuple's Python-level ``__new__`` (same object).
+_tuple_new = tuple.__new__
+_CONTROLS_4 = Controls._fields == ("roll", "pitch", "rudder", "throttle")
+_TREMOR_CACHE_MAX = 64  # distinct pilot time steps whose tremor coefficients are kept
+#: Maneuver updates ``(bank_add, hdg_hold, pitch_add, pitch_mode)`` of a hold and of wings level.
+_HOLD_UPDATE = (0.0, True, 0.0, False)
+_WINGS_LEVEL_UPDATE = (0.0, False, 0.0, True)
+
+
+def _law_constants(g: PilotGains) -> tuple:
+    """The gains as :meth:`VirtualPilot.controls` unpacks them, with the constant parts of
+    its expressions precomputed (each exactly as the control law evaluates it)."""
+    return (
+        g.v_low, g.v_high, g.v_low + 5.0, g.v_high - 8.0,
+        g.k_psi, g.ki_psi,
+        g.v_ref, g.speed_exp, g.k_bank, g.p_max, -g.p_max, g.roll_stick_per_p, g.k_p, g.ki_bank,
+        g.offset_tau_s, g.k_h, 1.6 * g.vs_accel, -1.6 * g.vs_accel, g.vs_accel, g.speed_margin, g.vs_track,
+        g.k_vs, g.pitch_min, g.pitch_max, g.ki_vs, g.k_prot,
+        g.k_theta, g.q_max, -g.q_max, g.pitch_stick_per_q, g.k_q, g.nz_max, g.nz_min, g.k_nz, g.ki_theta,
+        g.k_beta, g.k_r, g.ki_beta,
+        g.k_v, g.thr_per_vs, g.ki_v,
+        g.roll_rate, g.pitch_rate, g.rudder_rate, g.throttle_rate,
+    )
+
 
 # ------------------------------------------------------------------------------------------
 # Virtual pilot
@@ -431,6 +473,16 @@ class VirtualPilot(InputSource):
     """
 
     name = "virtual-pilot"
+
+    # the state controls() reads and writes every tick, in slots (the fastest attributes);
+    # everything else lives in the instance dict
+    __slots__ = (
+        "_gains", "_law", "_tremor", "_live", "_reset_done", "_trim", "_t", "_update", "_static", "_static_until",
+        "_bank_lim", "_vs_lim", "alt_ref", "hdg_ref", "spd_ref", "_prot_low", "_prot_high",
+        "_i_psi", "_i_roll", "_i_vs", "_i_pitch", "_i_rud", "_i_thr", "_off_lp", "_vs_cmd", "_pitch_mode_prev",
+        "_theta_c", "_theta_hold", "_roll", "_pitch", "_rudder", "_thr",
+        "_n_roll", "_n_pitch", "_n_rud", "_noise", "_ni", "_ni_max", "_tremor_dt", "_tremor_ab", "_tremor_cache",
+    )
 
     def __init__(
         self,
@@ -461,6 +513,7 @@ class VirtualPilot(InputSource):
         self.index = -1  #: index of the maneuver being flown (len(maneuvers) when done)
         self.maneuver: Maneuver | None = None
         self._reset_done = False
+        self._live = False  # reset done and airborne: controls() flies
 
     # -- protocol ---------------------------------------------------------------------------
     def reset(self, trim: Controls, state: AircraftState) -> None:
@@ -490,16 +543,20 @@ class VirtualPilot(InputSource):
         self._n_roll = self._n_pitch = self._n_rud = 0.0
         self._noise: list[float] = []
         self._ni = 0
+        self._ni_max = -3  # the block is used up when self._ni > self._ni_max
         self._tremor_dt = -1.0
-        self._tremor_a = self._tremor_b = 0.0
+        self._tremor_ab = (0.0, 0.0, 0.0)  # a, b, b/2 (see _tremor_coefficients)
         # protection state (hysteresis)
         self._prot_low = False
         self._prot_high = False
         self.index = -1
         self.maneuver = None
+        self._static_until = -math.inf
+        self._static = _HOLD_UPDATE
         self._reset_done = True
         self._trim = trim
         self._grounded = state.airspeed_m_s < MIN_AIRSPEED_M_S
+        self._live = not self._grounded
         if self._grounded:
             self._events.append((state.t_s, "pilot", f"virtual pilot needs an airborne start ({state.airspeed_m_s:.1f} m/s): "
                                                      "holding the trimmed controls"))
@@ -507,111 +564,132 @@ class VirtualPilot(InputSource):
         self._advance(state)
 
     def controls(self, s: AircraftState) -> Controls:
-        if not self._reset_done:
-            raise RuntimeError("VirtualPilot.controls() called before reset()")
-        if self._grounded:
+        # The hot path: 25 Hz inside a flight loop that runs ~150x faster than real time. Plain
+        # locals, each attribute (slots) read once and written once, the gains unpacked from
+        # one tuple, no per-call objects but the result. The arithmetic is exactly that of the
+        # control law in the module docstring (same operations in the same order; comparisons
+        # and clamps as statements), so the same inputs and seed give bit-identical controls.
+        if not self._live:  # before reset(), or a ground start
+            if not self._reset_done:
+                raise RuntimeError("VirtualPilot.controls() called before reset()")
             return self._trim
-        g = self.gains
-        t = s.t_s
+        try:
+            t, h, v_n, phi, theta, psi, p, q, r, nz, V, cas, beta = _PILOT_VIEW(s)
+        except TypeError:  # not a tuple: any object with AircraftState's attributes
+            t, h, v_n, phi, theta, psi, p, q, r, nz, V, cas, beta = _PILOT_VIEW_ATTRS(s)
+        (v_low, v_high, spd_min_cas, spd_max_cas,
+         k_psi, ki_psi,
+         v_ref, speed_exp, k_bank, p_max, n_p_max, roll_stick_per_p, k_p, ki_bank,
+         offset_tau_s, k_h, vs_acc16, n_vs_acc16, vs_accel, speed_margin, vs_track,
+         k_vs, pitch_min, pitch_max, ki_vs, k_prot,
+         k_theta, q_max, n_q_max, pitch_stick_per_q, k_q, nz_max, nz_min, k_nz, ki_theta,
+         k_beta, k_r, ki_beta,
+         k_v, thr_per_vs, ki_v,
+         roll_rate, pitch_rate, rudder_rate, throttle_rate) = self._law
         dt = t - self._t
         if dt < 0.0:
             dt = 0.0
         elif dt > 0.5:
             dt = 0.5
         self._t = t
-        V = s.airspeed_m_s
         if V < 5.0:
             V = 5.0
-        phi = s.roll_rad
-        theta = s.pitch_rad
-        h = s.h_m
 
         # -- maneuver logic: bank/pitch additions and modes --------------------------------
-        upd = self._update(s, t)
-        n_adv = 0
-        while upd is None:  # maneuver finished: next one, same tick
-            n_adv += 1
-            if n_adv > len(self.maneuvers):  # a repeated list of zero-length maneuvers
-                self.repeat = False
-                self._events.append((t, "pilot", "repeated maneuver list takes no time: repeat stopped"))
-            self._advance(s)
+        if t < self._static_until:  # a hold: the update would return self._static
+            bank_add, hdg_hold, pitch_add, pitch_mode = self._static
+        else:
             upd = self._update(s, t)
-        bank_add, hdg_hold, pitch_add, pitch_mode = upd
+            n_adv = 0
+            while upd is None:  # maneuver finished: next one, same tick
+                n_adv += 1
+                if n_adv > len(self.maneuvers):  # a repeated list of zero-length maneuvers
+                    self.repeat = False
+                    self._events.append((t, "pilot", "repeated maneuver list takes no time: repeat stopped"))
+                self._advance(s)
+                upd = self._update(s, t)
+            bank_add, hdg_hold, pitch_add, pitch_mode = upd
         bank_lim = self._bank_lim
 
         # -- protection (calibrated airspeed) -------------------------------------------
-        cas = s.calibrated_airspeed_m_s
-        low = g.v_low - cas  # > 0: below the low-speed limit
-        high = cas - g.v_high  # > 0: above the high-speed limit
-        if self._prot_low:
+        low = v_low - cas  # > 0: below the low-speed limit
+        high = cas - v_high  # > 0: above the high-speed limit
+        prot_low = self._prot_low
+        prot_high = self._prot_high
+        if prot_low:
             if low < -3.0:
-                self._prot_low = False
+                prot_low = self._prot_low = False
                 self._events.append((t, "protection", f"speed recovered: {cas:.1f} m/s calibrated"))
         elif low > 0.0:
-            self._prot_low = True
+            prot_low = self._prot_low = True
             self._events.append((t, "protection", f"low speed: {cas:.1f} m/s calibrated, nose down and full power"))
-        if self._prot_high:
+        if prot_high:
             if high < -5.0:
-                self._prot_high = False
+                prot_high = self._prot_high = False
                 self._events.append((t, "protection", f"speed back in range: {cas:.1f} m/s calibrated"))
         elif high > 0.0:
-            self._prot_high = True
+            prot_high = self._prot_high = True
             self._events.append((t, "protection", f"overspeed: {cas:.1f} m/s calibrated, nose up and idle"))
-        prot = self._prot_low or self._prot_high
-        if self._prot_low:
+        if prot_low:
             bank_lim *= 0.5
 
         # -- lateral: heading -> bank command --------------------------------------------
         phi_c = bank_add
         if hdg_hold:
-            e_psi = _wrap(self.hdg_ref - s.heading_rad)
-            rate_c = g.k_psi * e_psi + self._i_psi
-            if -0.05 < e_psi < 0.05:
-                self._i_psi += g.ki_psi * e_psi * dt
-                lim_i = 0.2 * _DEG
-                if self._i_psi > lim_i:
-                    self._i_psi = lim_i
-                elif self._i_psi < -lim_i:
-                    self._i_psi = -lim_i
-            phi_c += math.atan(V * rate_c / _G)
+            e_psi = (self.hdg_ref - psi + _PI) % _TWO_PI - _PI  # wrapped to [-pi, pi)
+            i_psi = self._i_psi
+            rate_c = k_psi * e_psi + i_psi
+            if -0.05 < e_psi and e_psi < 0.05:
+                i_psi += ki_psi * e_psi * dt
+                if i_psi > _I_PSI_LIM:
+                    i_psi = _I_PSI_LIM
+                elif i_psi < -_I_PSI_LIM:
+                    i_psi = -_I_PSI_LIM
+                self._i_psi = i_psi
+            phi_c += _atan(V * rate_c / _G)
         if phi_c > bank_lim:
             phi_c = bank_lim
         elif phi_c < -bank_lim:
             phi_c = -bank_lim
 
         # -- bank -> roll stick -------------------------------------------------------------
-        scale = (g.v_ref / V) ** g.speed_exp
+        scale = (v_ref / V) ** speed_exp
         e_phi = phi_c - phi
-        p_c = g.k_bank * e_phi
-        if p_c > g.p_max:
-            p_c = g.p_max
-        elif p_c < -g.p_max:
-            p_c = -g.p_max
-        roll_raw = g.roll_stick_per_p * scale * (p_c + g.k_p * (p_c - s.p)) + self._i_roll
-        if -0.1 < e_phi < 0.1 and -0.9 < roll_raw < 0.9:
-            self._i_roll += g.ki_bank * e_phi * dt
-            if self._i_roll > 0.3:
-                self._i_roll = 0.3
-            elif self._i_roll < -0.3:
-                self._i_roll = -0.3
+        p_c = k_bank * e_phi
+        if p_c > p_max:
+            p_c = p_max
+        elif p_c < n_p_max:
+            p_c = n_p_max
+        i_roll = self._i_roll
+        roll_raw = roll_stick_per_p * scale * (p_c + k_p * (p_c - p)) + i_roll
+        if -0.1 < e_phi and e_phi < 0.1 and -0.9 < roll_raw and roll_raw < 0.9:
+            i_roll += ki_bank * e_phi * dt
+            if i_roll > 0.3:
+                i_roll = 0.3
+            elif i_roll < -0.3:
+                i_roll = -0.3
+            self._i_roll = i_roll
 
         # -- speed target, kept inside the protection limits (5 and 8 m/s calibrated) --------
         spd = self.spd_ref
         if cas > 1.0:
             x = V / cas  # true / calibrated airspeed
-            if spd < (g.v_low + 5.0) * x:
-                spd = (g.v_low + 5.0) * x
-            elif spd > (g.v_high - 8.0) * x:
-                spd = (g.v_high - 8.0) * x
+            if spd < spd_min_cas * x:
+                spd = spd_min_cas * x
+            elif spd > spd_max_cas * x:
+                spd = spd_max_cas * x
 
         # -- vertical: altitude -> vs -> pitch command ------------------------------------
-        vs = s.v_n[2]
+        vs = v_n[2]
         # attitude offset of the flight path (angle of attack and sideslip seen in pitch),
         # low-passed: theta_c - theta is a flight-path error below ~0.1 Hz, a pitch
         # attitude error above
         x = vs / V
-        off = theta - math.asin(x if -0.99 < x < 0.99 else (0.99 if x > 0 else -0.99))
-        self._off_lp += (off - self._off_lp) * (dt / g.offset_tau_s if dt < g.offset_tau_s else 1.0)
+        if not (-0.99 < x and x < 0.99):
+            x = 0.99 if x > 0 else -0.99
+        off_lp = self._off_lp
+        off_lp += (theta - _asin(x) - off_lp) * (dt / offset_tau_s if dt < offset_tau_s else 1.0)
+        self._off_lp = off_lp
         if pitch_mode:
             theta_c = self._theta_hold + pitch_add
             vs_c = vs_base = 0.0
@@ -620,13 +698,13 @@ class VirtualPilot(InputSource):
         else:
             vs_lim = self._vs_lim
             e_h = self.alt_ref - h
-            vs_c = g.k_h * e_h
+            vs_c = k_h * e_h
             if e_h > 0.0:  # no faster than a level-off at 0.8 vs_accel can stop
-                x = math.sqrt(1.6 * g.vs_accel * e_h)
+                x = _sqrt(vs_acc16 * e_h)
                 if vs_c > x:
                     vs_c = x
             else:
-                x = -math.sqrt(-1.6 * g.vs_accel * e_h)
+                x = -_sqrt(n_vs_acc16 * e_h)
                 if vs_c < x:
                     vs_c = x
             if vs_c > vs_lim:
@@ -635,148 +713,247 @@ class VirtualPilot(InputSource):
                 vs_c = -vs_lim
             # energy: give up climb (descent) rate when the speed falls (rises) too far
             dv = spd - V
-            m = g.speed_margin * spd
-            if vs_c > 0.0 and dv > m:
-                vs_c *= max(0.0, 1.0 - (dv - m) / m)
+            m = speed_margin * spd
+            if vs_c > 0.0:
+                if dv > m:
+                    vs_c *= max(0.0, 1.0 - (dv - m) / m)
             elif vs_c < 0.0 and dv < -1.5 * m:
                 vs_c *= max(0.0, 1.0 - (-dv - 1.5 * m) / (1.5 * m))
-            d = g.vs_accel * dt  # vertical acceleration limit: smooth pitch-overs
-            x = vs_c - self._vs_cmd
-            vs_c = self._vs_cmd + (d if x > d else (-d if x < -d else x))
+            vs_cmd = self._vs_cmd
+            d = vs_accel * dt  # vertical acceleration limit: smooth pitch-overs
+            x = vs_c - vs_cmd
+            if x > d:
+                vs_c = vs_cmd + d
+            elif x < -d:
+                vs_c = vs_cmd + -d
+            else:
+                vs_c = vs_cmd + x
             if pitch_add == 0.0:  # ... that does not run away from what the aircraft achieves
-                d = g.vs_track
-                if vs_c > vs + d:
-                    vs_c = vs + d
-                elif vs_c < vs - d:
-                    vs_c = vs - d
-            self._vs_cmd = vs_c
-            vs_base = vs_c
-            if pitch_add != 0.0:  # pitch excitation on top of the path: do not fight it
-                vs_c += V * math.sin(pitch_add)
+                if vs_c > vs + vs_track:
+                    vs_c = vs + vs_track
+                elif vs_c < vs - vs_track:
+                    vs_c = vs - vs_track
+                self._vs_cmd = vs_base = vs_c
+            else:  # pitch excitation on top of the path: do not fight it
+                self._vs_cmd = vs_base = vs_c
+                vs_c += V * _sin(pitch_add)
             x = vs_c / V
-            gamma_c = math.asin(x if -0.9 < x < 0.9 else (0.9 if x > 0 else -0.9))
-            base = gamma_c + self._off_lp + g.k_vs * (vs_c - vs) / V
+            if not (-0.9 < x and x < 0.9):
+                x = 0.9 if x > 0 else -0.9
+            base = _asin(x) + off_lp + k_vs * (vs_c - vs) / V
             if self._pitch_mode_prev:  # bumpless transfer from pitch hold
-                x = self._theta_c - base
-                self._i_vs = 0.15 if x > 0.15 else (-0.15 if x < -0.15 else x)
+                i_vs = self._theta_c - base
+                if i_vs > 0.15:
+                    i_vs = 0.15
+                elif i_vs < -0.15:
+                    i_vs = -0.15
                 self._pitch_mode_prev = False
-            theta_c = base + self._i_vs
-            if not prot and g.pitch_min < theta_c < g.pitch_max:
-                self._i_vs += g.ki_vs * (vs_c - vs) / V * dt
-                if self._i_vs > 0.15:
-                    self._i_vs = 0.15
-                elif self._i_vs < -0.15:
-                    self._i_vs = -0.15
+            else:
+                i_vs = self._i_vs
+            theta_c = base + i_vs
+            if pitch_min < theta_c and theta_c < pitch_max and not (prot_low or prot_high):
+                i_vs += ki_vs * (vs_c - vs) / V * dt
+                if i_vs > 0.15:
+                    i_vs = 0.15
+                elif i_vs < -0.15:
+                    i_vs = -0.15
+            self._i_vs = i_vs
         # nose down from 3 m/s above the low limit, nose up from 5 m/s below the high one
         if low > -3.0:
-            theta_c -= g.k_prot * (low + 3.0)
+            theta_c -= k_prot * (low + 3.0)
         elif high > -5.0:
-            theta_c += g.k_prot * (high + 5.0)
-        if theta_c > g.pitch_max:
-            theta_c = g.pitch_max
-        elif theta_c < g.pitch_min:
-            theta_c = g.pitch_min
+            theta_c += k_prot * (high + 5.0)
+        if theta_c > pitch_max:
+            theta_c = pitch_max
+        elif theta_c < pitch_min:
+            theta_c = pitch_min
         self._theta_c = theta_c
 
         # -- pitch -> pitch stick -----------------------------------------------------------
         e_th = theta_c - theta
-        q_c = g.k_theta * e_th
-        if q_c > g.q_max:
-            q_c = g.q_max
-        elif q_c < -g.q_max:
-            q_c = -g.q_max
-        if -1.2 < phi < 1.2:
-            q_c += _G / V * math.sin(phi) * math.tan(phi)
-        pitch_raw = g.pitch_stick_per_q * scale * (q_c + g.k_q * (q_c - s.q)) + self._i_pitch
-        nz = s.nz
-        if nz > g.nz_max:
-            pitch_raw -= g.k_nz * (nz - g.nz_max)
-        elif nz < g.nz_min:
-            pitch_raw += g.k_nz * (g.nz_min - nz)
-        if -0.05 < e_th < 0.05 and -0.9 < pitch_raw < 0.9:
-            self._i_pitch += g.ki_theta * e_th * dt
-            if self._i_pitch > 0.5:
-                self._i_pitch = 0.5
-            elif self._i_pitch < -0.5:
-                self._i_pitch = -0.5
+        q_c = k_theta * e_th
+        if q_c > q_max:
+            q_c = q_max
+        elif q_c < n_q_max:
+            q_c = n_q_max
+        sin_phi = _sin(phi)
+        if -1.2 < phi and phi < 1.2:
+            q_c += _G / V * sin_phi * _tan(phi)
+        i_pitch = self._i_pitch
+        pitch_raw = pitch_stick_per_q * scale * (q_c + k_q * (q_c - q)) + i_pitch
+        if nz > nz_max:
+            pitch_raw -= k_nz * (nz - nz_max)
+        elif nz < nz_min:
+            pitch_raw += k_nz * (nz_min - nz)
+        if -0.05 < e_th and e_th < 0.05 and -0.9 < pitch_raw and pitch_raw < 0.9:
+            i_pitch += ki_theta * e_th * dt
+            if i_pitch > 0.5:
+                i_pitch = 0.5
+            elif i_pitch < -0.5:
+                i_pitch = -0.5
+            self._i_pitch = i_pitch
 
         # -- rudder: coordination and yaw damping ---------------------------------------
-        beta = s.beta_rad
-        r_c = _G * math.sin(phi) * math.cos(theta) / V
-        rud_raw = self._i_rud + g.k_beta * beta - g.k_r * (s.r - r_c)
-        if -0.9 < rud_raw < 0.9:
-            self._i_rud += g.ki_beta * beta * dt
-            if self._i_rud > 0.3:
-                self._i_rud = 0.3
-            elif self._i_rud < -0.3:
-                self._i_rud = -0.3
+        i_rud = self._i_rud
+        rud_raw = i_rud + k_beta * beta - k_r * (r - _G * sin_phi * _cos(theta) / V)
+        if -0.9 < rud_raw and rud_raw < 0.9:
+            i_rud += ki_beta * beta * dt
+            if i_rud > 0.3:
+                i_rud = 0.3
+            elif i_rud < -0.3:
+                i_rud = -0.3
+            self._i_rud = i_rud
 
         # -- throttle: airspeed ---------------------------------------------------------
         e_v = spd - V
-        p_thr = g.k_v * e_v
+        p_thr = k_v * e_v
         if p_thr > 0.3:
             p_thr = 0.3
         elif p_thr < -0.3:
             p_thr = -0.3
-        thr_raw = self._i_thr + p_thr + g.thr_per_vs * vs_base
-        if -0.1 * spd < e_v < 0.1 * spd and not (
-            (thr_raw >= 1.0 and e_v > 0.0) or (thr_raw <= 0.0 and e_v < 0.0) or prot
+        i_thr = self._i_thr
+        thr_raw = i_thr + p_thr + thr_per_vs * vs_base
+        if -0.1 * spd < e_v and e_v < 0.1 * spd and not (
+            (thr_raw >= 1.0 and e_v > 0.0) or (thr_raw <= 0.0 and e_v < 0.0) or prot_low or prot_high
         ):
-            self._i_thr += g.ki_v * e_v * dt
-            if self._i_thr > 1.0:
-                self._i_thr = 1.0
-            elif self._i_thr < 0.0:
-                self._i_thr = 0.0
-        if self._prot_low:
+            i_thr += ki_v * e_v * dt
+            if i_thr > 1.0:
+                i_thr = 1.0
+            elif i_thr < 0.0:
+                i_thr = 0.0
+            self._i_thr = i_thr
+        if prot_low:
             thr_raw = 1.0
-        elif self._prot_high:
+        elif prot_high:
             thr_raw = 0.0
 
-        # -- rate limits ------------------------------------------------------------------
-        d = g.roll_rate * dt
-        x = roll_raw - self._roll
-        self._roll += d if x > d else (-d if x < -d else x)
-        d = g.pitch_rate * dt
-        x = pitch_raw - self._pitch
-        self._pitch += d if x > d else (-d if x < -d else x)
-        d = g.rudder_rate * dt
-        x = rud_raw - self._rudder
-        self._rudder += d if x > d else (-d if x < -d else x)
-        d = g.throttle_rate * dt
-        x = thr_raw - self._thr
-        self._thr += d if x > d else (-d if x < -d else x)
-        # keep the held positions inside the travel
-        self._roll = 1.0 if self._roll > 1.0 else (-1.0 if self._roll < -1.0 else self._roll)
-        self._pitch = 1.0 if self._pitch > 1.0 else (-1.0 if self._pitch < -1.0 else self._pitch)
-        self._rudder = 1.0 if self._rudder > 1.0 else (-1.0 if self._rudder < -1.0 else self._rudder)
-        self._thr = 1.0 if self._thr > 1.0 else (0.0 if self._thr < 0.0 else self._thr)
+        # -- rate limits, then the held positions kept inside the travel --------------------
+        # (x + -d is x - d: the same IEEE operation)
+        roll = self._roll
+        d = roll_rate * dt
+        x = roll_raw - roll
+        if x > d:
+            roll += d
+        elif x < -d:
+            roll += -d
+        else:
+            roll += x
+        if roll > 1.0:
+            roll = 1.0
+        elif roll < -1.0:
+            roll = -1.0
+        self._roll = roll
+        pitch = self._pitch
+        d = pitch_rate * dt
+        x = pitch_raw - pitch
+        if x > d:
+            pitch += d
+        elif x < -d:
+            pitch += -d
+        else:
+            pitch += x
+        if pitch > 1.0:
+            pitch = 1.0
+        elif pitch < -1.0:
+            pitch = -1.0
+        self._pitch = pitch
+        rudder = self._rudder
+        d = rudder_rate * dt
+        x = rud_raw - rudder
+        if x > d:
+            rudder += d
+        elif x < -d:
+            rudder += -d
+        else:
+            rudder += x
+        if rudder > 1.0:
+            rudder = 1.0
+        elif rudder < -1.0:
+            rudder = -1.0
+        self._rudder = rudder
+        thr = self._thr
+        d = throttle_rate * dt
+        x = thr_raw - thr
+        if x > d:
+            thr += d
+        elif x < -d:
+            thr += -d
+        else:
+            thr += x
+        if thr > 1.0:
+            thr = 1.0
+        elif thr < 0.0:
+            thr = 0.0
+        self._thr = thr
 
-        roll, pitch, rudder = self._roll, self._pitch, self._rudder
-        if self.tremor > 0.0 and dt > 0.0:
+        # -- tremor -------------------------------------------------------------------------
+        if self._tremor > 0.0 and dt > 0.0:
             i = self._ni
-            nb = self._noise
-            if i + 3 > len(nb):
-                nb = self._noise = self.rng.standard_normal(_NOISE_BLOCK).tolist()
+            if i > self._ni_max:  # block used up (or none yet): the next one
+                self._noise = self.rng.standard_normal(_NOISE_BLOCK).tolist()
+                self._ni_max = _NOISE_BLOCK - 3
                 i = 0
             if dt != self._tremor_dt:
                 self._tremor_dt = dt
-                self._tremor_a = math.exp(-dt / g.tremor_tau_s)
-                self._tremor_b = self.tremor * math.sqrt(1.0 - self._tremor_a ** 2)
-            a = self._tremor_a
-            b = self._tremor_b
-            self._n_roll = a * self._n_roll + b * nb[i]
-            self._n_pitch = a * self._n_pitch + b * nb[i + 1]
-            self._n_rud = a * self._n_rud + 0.5 * b * nb[i + 2]
+                ab = self._tremor_cache.get(dt)
+                self._tremor_ab = ab if ab is not None else self._tremor_coefficients(dt)
+            a, b, half_b = self._tremor_ab
+            nb = self._noise
+            x = self._n_roll = a * self._n_roll + b * nb[i]
+            roll += x
+            x = self._n_pitch = a * self._n_pitch + b * nb[i + 1]
+            pitch += x
+            x = self._n_rud = a * self._n_rud + half_b * nb[i + 2]
+            rudder += x
             self._ni = i + 3
-            roll += self._n_roll
-            pitch += self._n_pitch
-            rudder += self._n_rud
-        return Controls(
-            1.0 if roll > 1.0 else (-1.0 if roll < -1.0 else roll),
-            1.0 if pitch > 1.0 else (-1.0 if pitch < -1.0 else pitch),
-            1.0 if rudder > 1.0 else (-1.0 if rudder < -1.0 else rudder),
-            self._thr,
-        )
+            if roll > 1.0:
+                roll = 1.0
+            elif roll < -1.0:
+                roll = -1.0
+            if pitch > 1.0:
+                pitch = 1.0
+            elif pitch < -1.0:
+                pitch = -1.0
+            if rudder > 1.0:
+                rudder = 1.0
+            elif rudder < -1.0:
+                rudder = -1.0
+        if _CONTROLS_4:
+            return _tuple_new(Controls, (roll, pitch, rudder, thr))
+        return Controls(roll, pitch, rudder, thr)
+
+    def _tremor_coefficients(self, dt: float) -> tuple[float, float, float]:
+        """Tremor filter coefficients for time step ``dt``: ``a = exp(-dt/tau)``,
+        ``b = tremor * sqrt(1 - a**2)`` and ``b/2``, cached by ``dt`` (the pilot's time step
+        takes a few values that differ in the last bits; the cache is emptied when the tremor
+        or the gains change)."""
+        a = math.exp(-dt / self._gains.tremor_tau_s)
+        b = self._tremor * math.sqrt(1.0 - a ** 2)
+        cache = self._tremor_cache
+        if len(cache) >= _TREMOR_CACHE_MAX:
+            cache.clear()
+        ab = cache[dt] = (a, b, 0.5 * b)
+        return ab
+
+    # gains and tremor: public attributes; setting one rebuilds what controls() precomputes
+    @property
+    def gains(self) -> PilotGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, g: PilotGains) -> None:
+        self._gains = g
+        self._law = _law_constants(g)
+        self._tremor_cache = {}
+
+    @property
+    def tremor(self) -> float:
+        return self._tremor
+
+    @tremor.setter
+    def tremor(self, v: float) -> None:
+        self._tremor = v
+        self._tremor_cache = {}
 
     # -- maneuver sequencing ----------------------------------------------------------------
     @property
@@ -805,6 +982,7 @@ class VirtualPilot(InputSource):
         self._bank_lim = min(self.gains.hold_bank, self.gains.bank_limit)
         self._vs_lim = self.gains.vs_max
         self._events.append((s.t_s, "maneuver", describe_maneuver(m, s.h_m)))
+        self._static_until = -math.inf
         getattr(self, "_begin_" + m.type)(m, s)
 
     def _begin_final(self, s):
@@ -814,9 +992,11 @@ class VirtualPilot(InputSource):
             self._events.append((s.t_s, "pilot", f"maneuver list complete: holding {self.alt_ref:.0f} m, "
                                                  f"heading {math.degrees(self.hdg_ref) % 360:03.0f}, {self.spd_ref:.1f} m/s"))
         self._update = self._upd_hold_forever
+        self._static = _HOLD_UPDATE
+        self._static_until = math.inf
 
     def _upd_hold_forever(self, s, t):
-        return 0.0, True, 0.0, False
+        return _HOLD_UPDATE
 
     def _limit_bank(self, bank: float) -> float:
         """A maneuver's bank, within the global limit (which then also clips the command)."""
@@ -833,22 +1013,26 @@ class VirtualPilot(InputSource):
             self.spd_ref = m.airspeed_m_s
         self._t_end = s.t_s + m.duration_s
         self._update = self._upd_timed_hold
+        self._static = _HOLD_UPDATE
+        self._static_until = self._t_end
 
     def _upd_timed_hold(self, s, t):
         if t >= self._t_end:
             return None
-        return 0.0, True, 0.0, False
+        return _HOLD_UPDATE
 
     # wings level ---------------------------------------------------------------------------
     def _begin_wings_level(self, m, s):
         self._theta_hold = self._theta_c
         self._t_end = s.t_s + m.duration_s
         self._update = self._upd_wings_level
+        self._static = _WINGS_LEVEL_UPDATE
+        self._static_until = self._t_end
 
     def _upd_wings_level(self, s, t):
         if t >= self._t_end:
             return None
-        return 0.0, False, 0.0, True
+        return _WINGS_LEVEL_UPDATE
 
     # turn ----------------------------------------------------------------------------------
     def _begin_turn(self, m, s):
@@ -872,18 +1056,19 @@ class VirtualPilot(InputSource):
         self._t_end = s.t_s + 2.0 * abs(remaining) / rate + 60.0  # timeout
         self._update = self._upd_turn
 
-    def _upd_turn(self, s, t):
+    def _upd_turn(self, s, t):  # every tick of a turn: _wrap inlined, no property lookups
         psi = s.heading_rad
-        self._turn_remaining -= _wrap(psi - self._turn_last_psi)
+        rem = self._turn_remaining = self._turn_remaining - ((psi - self._turn_last_psi + _PI) % _TWO_PI - _PI)
         self._turn_last_psi = psi
-        rem = self._turn_remaining
-        if -1.0 * _DEG < rem < 1.0 * _DEG:
+        if -_ONE_DEG < rem and rem < _ONE_DEG:
             return None
         if t >= self._t_end:
             self._events.append((t, "pilot", f"turn timed out {math.degrees(rem):.0f} deg short"))
             return None
-        V = s.airspeed_m_s if s.airspeed_m_s > 5.0 else 5.0
-        bank = math.atan(V * self.gains.k_psi * abs(rem) / _G)
+        V = s.airspeed_m_s
+        if not V > 5.0:
+            V = 5.0
+        bank = _atan(V * self._gains.k_psi * abs(rem) / _G)
         if bank > self._turn_bank:
             bank = self._turn_bank
         return (bank if rem > 0 else -bank), False, 0.0, False

@@ -560,3 +560,367 @@ def test_scripted_stick_rejects_bad_tables():
         ScriptedStick([0.0, 1.0], interpolation="cubic")
     with pytest.raises(ValueError):
         ScriptedStick([])
+
+
+# ------------------------------------------------------------------------------------------
+# the hot path is bit-identical to the control law as first written
+# ------------------------------------------------------------------------------------------
+from flightmodel.pilot import _DEG, _G, _NOISE_BLOCK, _wrap  # noqa: E402
+
+
+class _ReferencePilot(VirtualPilot):
+    """VirtualPilot with ``controls`` as first written (before the hot-path rewrite:
+    attribute lookups, per-call tremor coefficients, no fast paths): the same inputs and
+    seed must give bit-identical controls."""
+
+    def controls(self, s: AircraftState) -> Controls:  # noqa: C901
+        if not self._reset_done:
+            raise RuntimeError("VirtualPilot.controls() called before reset()")
+        if self._grounded:
+            return self._trim
+        g = self.gains
+        t = s.t_s
+        dt = t - self._t
+        if dt < 0.0:
+            dt = 0.0
+        elif dt > 0.5:
+            dt = 0.5
+        self._t = t
+        V = s.airspeed_m_s
+        if V < 5.0:
+            V = 5.0
+        phi = s.roll_rad
+        theta = s.pitch_rad
+        h = s.h_m
+
+        # -- maneuver logic: bank/pitch additions and modes --------------------------------
+        upd = self._update(s, t)
+        n_adv = 0
+        while upd is None:  # maneuver finished: next one, same tick
+            n_adv += 1
+            if n_adv > len(self.maneuvers):  # a repeated list of zero-length maneuvers
+                self.repeat = False
+                self._events.append((t, "pilot", "repeated maneuver list takes no time: repeat stopped"))
+            self._advance(s)
+            upd = self._update(s, t)
+        bank_add, hdg_hold, pitch_add, pitch_mode = upd
+        bank_lim = self._bank_lim
+
+        # -- protection (calibrated airspeed) -------------------------------------------
+        cas = s.calibrated_airspeed_m_s
+        low = g.v_low - cas  # > 0: below the low-speed limit
+        high = cas - g.v_high  # > 0: above the high-speed limit
+        if self._prot_low:
+            if low < -3.0:
+                self._prot_low = False
+                self._events.append((t, "protection", f"speed recovered: {cas:.1f} m/s calibrated"))
+        elif low > 0.0:
+            self._prot_low = True
+            self._events.append((t, "protection", f"low speed: {cas:.1f} m/s calibrated, nose down and full power"))
+        if self._prot_high:
+            if high < -5.0:
+                self._prot_high = False
+                self._events.append((t, "protection", f"speed back in range: {cas:.1f} m/s calibrated"))
+        elif high > 0.0:
+            self._prot_high = True
+            self._events.append((t, "protection", f"overspeed: {cas:.1f} m/s calibrated, nose up and idle"))
+        prot = self._prot_low or self._prot_high
+        if self._prot_low:
+            bank_lim *= 0.5
+
+        # -- lateral: heading -> bank command --------------------------------------------
+        phi_c = bank_add
+        if hdg_hold:
+            e_psi = _wrap(self.hdg_ref - s.heading_rad)
+            rate_c = g.k_psi * e_psi + self._i_psi
+            if -0.05 < e_psi < 0.05:
+                self._i_psi += g.ki_psi * e_psi * dt
+                lim_i = 0.2 * _DEG
+                if self._i_psi > lim_i:
+                    self._i_psi = lim_i
+                elif self._i_psi < -lim_i:
+                    self._i_psi = -lim_i
+            phi_c += math.atan(V * rate_c / _G)
+        if phi_c > bank_lim:
+            phi_c = bank_lim
+        elif phi_c < -bank_lim:
+            phi_c = -bank_lim
+
+        # -- bank -> roll stick -------------------------------------------------------------
+        scale = (g.v_ref / V) ** g.speed_exp
+        e_phi = phi_c - phi
+        p_c = g.k_bank * e_phi
+        if p_c > g.p_max:
+            p_c = g.p_max
+        elif p_c < -g.p_max:
+            p_c = -g.p_max
+        roll_raw = g.roll_stick_per_p * scale * (p_c + g.k_p * (p_c - s.p)) + self._i_roll
+        if -0.1 < e_phi < 0.1 and -0.9 < roll_raw < 0.9:
+            self._i_roll += g.ki_bank * e_phi * dt
+            if self._i_roll > 0.3:
+                self._i_roll = 0.3
+            elif self._i_roll < -0.3:
+                self._i_roll = -0.3
+
+        # -- speed target, kept inside the protection limits (5 and 8 m/s calibrated) --------
+        spd = self.spd_ref
+        if cas > 1.0:
+            x = V / cas  # true / calibrated airspeed
+            if spd < (g.v_low + 5.0) * x:
+                spd = (g.v_low + 5.0) * x
+            elif spd > (g.v_high - 8.0) * x:
+                spd = (g.v_high - 8.0) * x
+
+        # -- vertical: altitude -> vs -> pitch command ------------------------------------
+        vs = s.v_n[2]
+        # attitude offset of the flight path (angle of attack and sideslip seen in pitch),
+        # low-passed: theta_c - theta is a flight-path error below ~0.1 Hz, a pitch
+        # attitude error above
+        x = vs / V
+        off = theta - math.asin(x if -0.99 < x < 0.99 else (0.99 if x > 0 else -0.99))
+        self._off_lp += (off - self._off_lp) * (dt / g.offset_tau_s if dt < g.offset_tau_s else 1.0)
+        if pitch_mode:
+            theta_c = self._theta_hold + pitch_add
+            vs_c = vs_base = 0.0
+            self._vs_cmd = vs
+            self._pitch_mode_prev = True
+        else:
+            vs_lim = self._vs_lim
+            e_h = self.alt_ref - h
+            vs_c = g.k_h * e_h
+            if e_h > 0.0:  # no faster than a level-off at 0.8 vs_accel can stop
+                x = math.sqrt(1.6 * g.vs_accel * e_h)
+                if vs_c > x:
+                    vs_c = x
+            else:
+                x = -math.sqrt(-1.6 * g.vs_accel * e_h)
+                if vs_c < x:
+                    vs_c = x
+            if vs_c > vs_lim:
+                vs_c = vs_lim
+            elif vs_c < -vs_lim:
+                vs_c = -vs_lim
+            # energy: give up climb (descent) rate when the speed falls (rises) too far
+            dv = spd - V
+            m = g.speed_margin * spd
+            if vs_c > 0.0 and dv > m:
+                vs_c *= max(0.0, 1.0 - (dv - m) / m)
+            elif vs_c < 0.0 and dv < -1.5 * m:
+                vs_c *= max(0.0, 1.0 - (-dv - 1.5 * m) / (1.5 * m))
+            d = g.vs_accel * dt  # vertical acceleration limit: smooth pitch-overs
+            x = vs_c - self._vs_cmd
+            vs_c = self._vs_cmd + (d if x > d else (-d if x < -d else x))
+            if pitch_add == 0.0:  # ... that does not run away from what the aircraft achieves
+                d = g.vs_track
+                if vs_c > vs + d:
+                    vs_c = vs + d
+                elif vs_c < vs - d:
+                    vs_c = vs - d
+            self._vs_cmd = vs_c
+            vs_base = vs_c
+            if pitch_add != 0.0:  # pitch excitation on top of the path: do not fight it
+                vs_c += V * math.sin(pitch_add)
+            x = vs_c / V
+            gamma_c = math.asin(x if -0.9 < x < 0.9 else (0.9 if x > 0 else -0.9))
+            base = gamma_c + self._off_lp + g.k_vs * (vs_c - vs) / V
+            if self._pitch_mode_prev:  # bumpless transfer from pitch hold
+                x = self._theta_c - base
+                self._i_vs = 0.15 if x > 0.15 else (-0.15 if x < -0.15 else x)
+                self._pitch_mode_prev = False
+            theta_c = base + self._i_vs
+            if not prot and g.pitch_min < theta_c < g.pitch_max:
+                self._i_vs += g.ki_vs * (vs_c - vs) / V * dt
+                if self._i_vs > 0.15:
+                    self._i_vs = 0.15
+                elif self._i_vs < -0.15:
+                    self._i_vs = -0.15
+        # nose down from 3 m/s above the low limit, nose up from 5 m/s below the high one
+        if low > -3.0:
+            theta_c -= g.k_prot * (low + 3.0)
+        elif high > -5.0:
+            theta_c += g.k_prot * (high + 5.0)
+        if theta_c > g.pitch_max:
+            theta_c = g.pitch_max
+        elif theta_c < g.pitch_min:
+            theta_c = g.pitch_min
+        self._theta_c = theta_c
+
+        # -- pitch -> pitch stick -----------------------------------------------------------
+        e_th = theta_c - theta
+        q_c = g.k_theta * e_th
+        if q_c > g.q_max:
+            q_c = g.q_max
+        elif q_c < -g.q_max:
+            q_c = -g.q_max
+        if -1.2 < phi < 1.2:
+            q_c += _G / V * math.sin(phi) * math.tan(phi)
+        pitch_raw = g.pitch_stick_per_q * scale * (q_c + g.k_q * (q_c - s.q)) + self._i_pitch
+        nz = s.nz
+        if nz > g.nz_max:
+            pitch_raw -= g.k_nz * (nz - g.nz_max)
+        elif nz < g.nz_min:
+            pitch_raw += g.k_nz * (g.nz_min - nz)
+        if -0.05 < e_th < 0.05 and -0.9 < pitch_raw < 0.9:
+            self._i_pitch += g.ki_theta * e_th * dt
+            if self._i_pitch > 0.5:
+                self._i_pitch = 0.5
+            elif self._i_pitch < -0.5:
+                self._i_pitch = -0.5
+
+        # -- rudder: coordination and yaw damping ---------------------------------------
+        beta = s.beta_rad
+        r_c = _G * math.sin(phi) * math.cos(theta) / V
+        rud_raw = self._i_rud + g.k_beta * beta - g.k_r * (s.r - r_c)
+        if -0.9 < rud_raw < 0.9:
+            self._i_rud += g.ki_beta * beta * dt
+            if self._i_rud > 0.3:
+                self._i_rud = 0.3
+            elif self._i_rud < -0.3:
+                self._i_rud = -0.3
+
+        # -- throttle: airspeed ---------------------------------------------------------
+        e_v = spd - V
+        p_thr = g.k_v * e_v
+        if p_thr > 0.3:
+            p_thr = 0.3
+        elif p_thr < -0.3:
+            p_thr = -0.3
+        thr_raw = self._i_thr + p_thr + g.thr_per_vs * vs_base
+        if -0.1 * spd < e_v < 0.1 * spd and not (
+            (thr_raw >= 1.0 and e_v > 0.0) or (thr_raw <= 0.0 and e_v < 0.0) or prot
+        ):
+            self._i_thr += g.ki_v * e_v * dt
+            if self._i_thr > 1.0:
+                self._i_thr = 1.0
+            elif self._i_thr < 0.0:
+                self._i_thr = 0.0
+        if self._prot_low:
+            thr_raw = 1.0
+        elif self._prot_high:
+            thr_raw = 0.0
+
+        # -- rate limits ------------------------------------------------------------------
+        d = g.roll_rate * dt
+        x = roll_raw - self._roll
+        self._roll += d if x > d else (-d if x < -d else x)
+        d = g.pitch_rate * dt
+        x = pitch_raw - self._pitch
+        self._pitch += d if x > d else (-d if x < -d else x)
+        d = g.rudder_rate * dt
+        x = rud_raw - self._rudder
+        self._rudder += d if x > d else (-d if x < -d else x)
+        d = g.throttle_rate * dt
+        x = thr_raw - self._thr
+        self._thr += d if x > d else (-d if x < -d else x)
+        # keep the held positions inside the travel
+        self._roll = 1.0 if self._roll > 1.0 else (-1.0 if self._roll < -1.0 else self._roll)
+        self._pitch = 1.0 if self._pitch > 1.0 else (-1.0 if self._pitch < -1.0 else self._pitch)
+        self._rudder = 1.0 if self._rudder > 1.0 else (-1.0 if self._rudder < -1.0 else self._rudder)
+        self._thr = 1.0 if self._thr > 1.0 else (0.0 if self._thr < 0.0 else self._thr)
+
+        roll, pitch, rudder = self._roll, self._pitch, self._rudder
+        if self.tremor > 0.0 and dt > 0.0:
+            i = self._ni
+            nb = self._noise
+            if i + 3 > len(nb):
+                nb = self._noise = self.rng.standard_normal(_NOISE_BLOCK).tolist()
+                i = 0
+            if dt != self._tremor_dt:
+                self._tremor_dt = dt
+                self._tremor_a = math.exp(-dt / g.tremor_tau_s)
+                self._tremor_b = self.tremor * math.sqrt(1.0 - self._tremor_a ** 2)
+            a = self._tremor_a
+            b = self._tremor_b
+            self._n_roll = a * self._n_roll + b * nb[i]
+            self._n_pitch = a * self._n_pitch + b * nb[i + 1]
+            self._n_rud = a * self._n_rud + 0.5 * b * nb[i + 2]
+            self._ni = i + 3
+            roll += self._n_roll
+            pitch += self._n_pitch
+            rudder += self._n_rud
+        return Controls(
+            1.0 if roll > 1.0 else (-1.0 if roll < -1.0 else roll),
+            1.0 if pitch > 1.0 else (-1.0 if pitch < -1.0 else pitch),
+            1.0 if rudder > 1.0 else (-1.0 if rudder < -1.0 else rudder),
+            self._thr,
+        )
+
+
+_ALL_TYPES = [
+    {"type": "hold", "duration_s": 6.0},
+    {"type": "turn", "heading_deg": 200.0, "bank_deg": 30.0, "direction": "left"},
+    {"type": "roll_doublet", "amplitude_deg": 12.0, "period_s": 4.0},
+    {"type": "climb", "alt_m": 1150.0, "rate_m_s": 3.0},
+    {"type": "pitch_doublet", "amplitude_deg": 3.0, "period_s": 4.0},
+    {"type": "wings_level", "duration_s": 5.0},
+    {"type": "s_turns", "count": 2, "bank_deg": 20.0, "half_period_s": 4.0},
+    {"type": "wobble", "duration_s": 12.0},
+    {"type": "speed", "airspeed_m_s": 48.0, "timeout_s": 15.0},
+    {"type": "hold", "duration_s": 5.0, "alt_m": 900.0, "heading_deg": 10.0, "airspeed_m_s": 60.0},
+    {"type": "climb", "alt_m": 1000.0, "rate_m_s": 2.0},
+]
+
+
+class _Twin(InputSource):
+    """Flies ``fast``; feeds ``ref`` the same states and checks it agrees exactly."""
+
+    def __init__(self, fast, ref):
+        super().__init__()
+        self.fast, self.ref, self.n = fast, ref, 0
+
+    def reset(self, trim, state):
+        self.fast.reset(trim, state)
+        self.ref.reset(trim, state)
+        assert self.fast.drain_events() == self.ref.drain_events()
+
+    def controls(self, state):
+        c, r = self.fast.controls(state), self.ref.controls(state)
+        assert type(c) is Controls and tuple(c) == tuple(r), (state.t_s, c, r)
+        ev = self.fast.drain_events()
+        assert ev == self.ref.drain_events()
+        self._events.extend(ev)
+        self.n += 1
+        return c
+
+
+def _pair(tables, aircraft="c172p", tremor=0.01, seed=3, **kw):
+    mans = [parse_maneuver(t, where=f"test[{i}]") for i, t in enumerate(tables)]
+    return (VirtualPilot(mans, tremor=tremor, rng=np.random.default_rng(seed), aircraft=aircraft, **kw),
+            _ReferencePilot(mans, tremor=tremor, rng=np.random.default_rng(seed), aircraft=aircraft, **kw))
+
+
+def test_controls_bit_identical_to_reference_on_synthetic_states():
+    # states the control law can meet, and some it should not (protection, big banks and
+    # load factors, jittered / zero / long time steps, extreme flight-path angles)
+    rng = np.random.default_rng(42)
+    fast, ref = _pair(_ALL_TYPES + [{"type": "hold", "duration_s": 1.0}], repeat=True)
+    twin = _Twin(fast, ref)
+    twin.reset(TRIM, fake_state())
+    t, h, hdg = 0.0, 1000.0, 0.0
+    for k in range(6000):
+        t += (0.04 + rng.normal(0.0, 1e-13)) if k % 97 else float(rng.choice([0.0, 0.6, 0.02]))
+        v = 55.0 + 25.0 * math.sin(k / 400.0) + rng.normal(0.0, 0.5)  # 30..80 m/s: both protections
+        hdg = (hdg + rng.normal(0.0, 0.02)) % (2 * math.pi)
+        h += rng.normal(0.0, 0.5)
+        vz = float(rng.choice([rng.normal(0.0, 2.0), rng.normal(0.0, 60.0)], p=[0.95, 0.05]))
+        st = fake_state(
+            t, h_m=h, v_n=(0.0, v, vz), roll_rad=rng.normal(0.0, 0.6), pitch_rad=rng.normal(0.03, 0.1),
+            heading_rad=hdg, p=rng.normal(0.0, 0.2), q=rng.normal(0.0, 0.1), r=rng.normal(0.0, 0.1),
+            nz=rng.normal(1.0, 0.8), airspeed_m_s=v, calibrated_airspeed_m_s=0.95 * v, beta_rad=rng.normal(0.0, 0.02),
+        )
+        if k == 3000:  # the public knobs still work, and the same way
+            for src in (fast, ref):
+                src.tremor = 0.03
+        if k == 4500:
+            for src in (fast, ref):
+                src.gains = GAINS["f16"]
+        twin.controls(st)
+    kinds = {kind for _, kind, _ in twin.drain_events()}
+    assert {"maneuver", "protection"} <= kinds
+
+
+@pytest.mark.parametrize("aircraft,ic,duration", [("c172p", PAPER_IC, 150.0), ("f16", F16_IC, 60.0)])
+def test_controls_bit_identical_to_reference_in_flight(aircraft, ic, duration):
+    twin = _Twin(*_pair(_ALL_TYPES, aircraft=aircraft))
+    f = fly(twin, duration, aircraft, ic)
+    assert f.end is None and twin.n == int(duration * SIM_HZ / DIV)
