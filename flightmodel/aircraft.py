@@ -34,6 +34,8 @@ import jsbsim  # noqa: E402
 import numpy as np  # noqa: E402
 
 FT = 0.3048  #: metres per foot (exact)
+_TWO_PI = 2.0 * math.pi
+_new_tuple = tuple.__new__
 KT = 1852.0 / 3600.0  #: m/s per knot (exact)
 G0 = 9.80665  #: JSBSim's standard gravity for load factors, m/s^2
 
@@ -425,26 +427,27 @@ class Aircraft:
         """Pilot's view of the current state (SI), from ``row`` (the last sample) and air data."""
         if row is None:
             row = self.sample()
-        vt, vc_kts, alpha, beta, agl_ft = (g() for g in self._state_getters)
-        return AircraftState(
-            t_s=self.time_s,
-            lat_rad=row[LAT],
-            lon_rad=row[LON],
-            h_m=row[ALT_FT] * FT,
-            v_n=(row[VE_FPS] * FT, row[VN_FPS] * FT, -row[VD_FPS] * FT),
-            roll_rad=row[PHI],
-            pitch_rad=row[THETA],
-            heading_rad=row[PSI] % (2 * math.pi),
-            p=row[P],
-            q=row[Q],
-            r=row[R],
-            nz=row[NZ],
-            airspeed_m_s=vt * FT,
-            calibrated_airspeed_m_s=vc_kts * KT,
-            alpha_rad=alpha,
-            beta_rad=beta,
-            h_agl_m=agl_ft * FT,
-        )
+        g_vt, g_vc, g_alpha, g_beta, g_agl = self._state_getters
+        # tuple.__new__ skips the NamedTuple's Python-level constructor (a pilot tick's cost)
+        return _new_tuple(AircraftState, (
+            self.steps * self.dt,
+            row[LAT],
+            row[LON],
+            row[ALT_FT] * FT,
+            (row[VE_FPS] * FT, row[VN_FPS] * FT, -row[VD_FPS] * FT),
+            row[PHI],
+            row[THETA],
+            row[PSI] % _TWO_PI,
+            row[P],
+            row[Q],
+            row[R],
+            row[NZ],
+            g_vt() * FT,
+            g_vc() * KT,
+            g_alpha(),
+            g_beta(),
+            g_agl() * FT,
+        ))
 
     def contacts(self) -> int:
         """Number of contact points (gear or structure) touching the ground."""
@@ -461,8 +464,7 @@ class Aircraft:
         keep integrating a crashed aircraft at ground level); calibrated airspeed, load
         factor or height beyond :data:`ENVELOPES` (out of envelope).
         """
-        vals = (s.lat_rad, s.h_m, s.airspeed_m_s, s.roll_rad, s.nz)
-        if not all(math.isfinite(v) for v in vals):
+        if not math.isfinite(s.lat_rad + s.h_m + s.airspeed_m_s + s.roll_rad + s.nz):  # NaN or inf in any
             return "divergence", "JSBSim state is not finite"
         b = before if before is not None else s
         if s.h_agl_m < -1.0:
