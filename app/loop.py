@@ -14,7 +14,6 @@ flight by default).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 

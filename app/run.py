@@ -15,7 +15,7 @@ import numpy as np
 from flightmodel.aircraft import Aircraft, jsbsim_version
 from flightmodel.imu import ImuSynthesizer
 
-from .loop import CONTROL_COLUMNS, Block, FlightLoop
+from .loop import Block, FlightLoop
 
 #: Named random streams derived from a flight's master seed (stored in /seeds).
 SEED_STREAMS = ("pilot", "imu", "gnss", "baro", "initial_errors")

@@ -31,7 +31,6 @@ from typing import NamedTuple
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # before jsbsim is imported: keeps its banner quiet
 
 import jsbsim  # noqa: E402
-import numpy as np  # noqa: E402
 
 FT = 0.3048  #: metres per foot (exact)
 _TWO_PI = 2.0 * math.pi
@@ -82,6 +81,7 @@ CONTROL_PROPERTIES = (
     "propulsion/set-running",
     "propulsion/fuel_freeze",
     "simulation/integrator/position/rotational",
+    "simulation/do_simple_trim",
 )
 IC_PROPERTIES = (
     "ic/lat-geod-rad",
@@ -361,7 +361,7 @@ class Aircraft:
             mode = 2 if ic.on_ground else 1
             try:
                 with _quiet_fds():
-                    f["simulation/do_simple_trim"] = mode
+                    self._write("simulation/do_simple_trim", mode)
             except Exception as exc:  # jsbsim.TrimFailureError and friends
                 where = "on the ground" if ic.on_ground else f"at {ic.alt_m:.0f} m and {ic.airspeed_m_s:.1f} m/s"
                 raise AircraftError(

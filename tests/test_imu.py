@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from flying import PAPER_IC, Collect, fly, wobble
+from flying import PAPER_IC, fly, wobble
 
 from flightmodel.aircraft import FT, Aircraft, InitialConditions
 from flightmodel.imu import ImuSynthesizer, jsbsim_gravitation_e, jsbsim_gravity_n, truth_from_raw

@@ -123,3 +123,17 @@ def test_stop_and_marks():
     assert reason == "stopped" and sink.end[0] == "stopped"
     assert sink.end[2] == pytest.approx(5.0)
     assert (5.0, "mark", "user mark") in sink.events
+
+
+def test_written_properties_are_checked():
+    from flightmodel import aircraft as A
+
+    for name in ("c172p", "f16"):
+        ac = Aircraft(name, 200)  # raises if any written property is missing from the model
+        for prop in A.CONTROL_PROPERTIES + A.IC_PROPERTIES:
+            assert ac._pm.hasNode(prop)
+    with pytest.raises(AircraftError, match="unknown JSBSim property"):
+        ac._write("fcs/aileron-cmd-nrom", 0.5)  # JSBSim itself would silently create it
+    assert not ac._pm.hasNode("fcs/aileron-cmd-nrom")
+    with pytest.raises(AircraftError, match="ignored the write"):
+        ac._write_checked("ic/geod-alt-ft", 3000.0)  # exists, but JSBSim ignores writes to it

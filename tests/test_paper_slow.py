@@ -1,6 +1,5 @@
 """The five-hour paper flight end to end (slow: about a minute; `pytest -q -m slow`)."""
 
-import math
 import subprocess
 import sys
 from pathlib import Path
