@@ -815,6 +815,8 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
     conn.send(("ok", None))
     error: str | None = None
     flush_pending = False
+    poller = select.poll()  # reused: Connection.poll(0) builds a selector per call
+    poller.register(conn.fileno(), select.POLLIN)
     last_flush = time.monotonic()
 
     def fail(exc: BaseException) -> str:
@@ -827,7 +829,7 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
     try:
         while True:
             if flush_pending and error is None and (
-                    not conn.poll(0) or time.monotonic() - last_flush >= _FLUSH_LAG_S):
+                    not poller.poll(0) or time.monotonic() - last_flush >= _FLUSH_LAG_S):
                 try:
                     w.flush()
                 except Exception as exc:
