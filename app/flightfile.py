@@ -769,6 +769,7 @@ class FlightWriter:
 
 #: Longest time the child waits before honouring a non-waiting flush while it has a backlog.
 _FLUSH_LAG_S = 0.5
+_MAX_COALESCED = 2
 
 _live_writers: "weakref.WeakSet[BackgroundFlightWriter]" = weakref.WeakSet()
 _atexit_registered = False
@@ -814,7 +815,7 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
         return
     conn.send(("ok", None))
     error: str | None = None
-    flush_pending = False
+    flush_pending = 0  # flush requests received since the last flush
     poller = select.poll()  # reused: Connection.poll(0) builds a selector per call
     poller.register(conn.fileno(), select.POLLIN)
     last_flush = time.monotonic()
@@ -828,14 +829,17 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
 
     try:
         while True:
+            # flush once caught up, but never coalesce more than _MAX_COALESCED requests
+            # (a flight loop asks once per second of flight) nor wait over _FLUSH_LAG_S
             if flush_pending and error is None and (
-                    not poller.poll(0) or time.monotonic() - last_flush >= _FLUSH_LAG_S):
+                    not poller.poll(0) or flush_pending >= _MAX_COALESCED
+                    or time.monotonic() - last_flush >= _FLUSH_LAG_S):
                 try:
                     w.flush()
                 except Exception as exc:
                     error = fail(exc)
                     conn.send(("error", error))
-                flush_pending = False
+                flush_pending = 0
                 last_flush = time.monotonic()
             try:
                 msg = conn.recv()
@@ -863,10 +867,10 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
                     if msg[1]:
                         w.flush()
                         last_flush = time.monotonic()
-                        flush_pending = False
+                        flush_pending = 0
                         conn.send(("ok", None))
                     else:
-                        flush_pending = True
+                        flush_pending += 1
                 elif op == "close":
                     p = w.close(*msg[1:])
                     conn.send(("ok", str(p)))
