@@ -4,7 +4,9 @@ Both are measured in the same invocation, alternating, and the medians of ``--re
 are reported: wall time of ``flightnav run`` (JSBSim, virtual pilot, truth conversion, IMU
 synthesis, flight-file writing in its background process), wall time of bare
 ``FGFDMExec.run()`` for the same aircraft and simulated time, their ratio (target <= 1.5),
-peak memory of the run (main process and writer process; target < 1 GB) and file size.
+peak memory of the run (main process and writer process; target < 1 GB) and file size; also
+the flight loop alone (pilot, truth conversion, IMU synthesis, no file) as a ratio to bare, to
+show what the file writing adds.
 
     python bench/run_paper.py                 # the full 18,000 s paper flight, 3 repeats
     python bench/run_paper.py --duration 600 --repeat 1
@@ -37,6 +39,21 @@ wall = time.perf_counter() - t0
 self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
 print("BENCH " + json.dumps({"rc": rc, "wall_s": wall, "rss_main_mb": self_kb / 1024, "rss_writer_mb": child_kb / 1024}))
+"""
+
+LOOP_ONLY = r"""
+import json, resource, sys, time
+from app.scenario import load_scenario
+from app.run import derive_seeds, make_source
+from app.loop import FlightLoop
+from flightmodel.aircraft import Aircraft
+sc = load_scenario(sys.argv[1]).with_overrides(duration_s=float(sys.argv[2]))
+ac = Aircraft(sc.aircraft, sc.rates.sim_hz)
+ac.initialize(sc.initial, trim=sc.trim, freeze_fuel=sc.freeze_fuel)
+loop = FlightLoop(ac, make_source(sc, derive_seeds(sc.seed)), sc.rates.imu_hz, sc.rates.pilot_hz, sc.duration_s, sinks=[])
+t0 = time.perf_counter()
+loop.run()
+print("BENCH " + json.dumps({"wall_s": time.perf_counter() - t0}))
 """
 
 BARE = r"""
@@ -80,11 +97,13 @@ def main() -> None:
         out = Path(tmp) / "bench.h5"
         for i in range(args.repeat):
             bares.append(_child(BARE, args.scenario, str(duration)))
+            lo = _child(LOOP_ONLY, args.scenario, str(duration))
             r = _child(CHILD, args.scenario, str(out), str(duration))
+            r["loop_only_wall_s"] = lo["wall_s"]
             r["file_mb"] = out.stat().st_size / 1e6
             runs.append(r)
             print(f"run {i + 1}: pipeline {r['wall_s']:.1f} s, bare JSBSim {bares[-1]['wall_s']:.1f} s, "
-                  f"ratio {r['wall_s'] / bares[-1]['wall_s']:.2f}, rss main {r['rss_main_mb']:.0f} MB writer {r['rss_writer_mb']:.0f} MB, "
+                  f"ratio {r['wall_s'] / bares[-1]['wall_s']:.2f} (loop alone, no file: {r['loop_only_wall_s'] / bares[-1]['wall_s']:.2f}), rss main {r['rss_main_mb']:.0f} MB writer {r['rss_writer_mb']:.0f} MB, "
                   f"file {r['file_mb']:.0f} MB, exit {r['rc']}", flush=True)
     med = statistics.median
     res = {
@@ -94,6 +113,7 @@ def main() -> None:
         "pipeline_wall_s": med(r["wall_s"] for r in runs),
         "bare_jsbsim_wall_s": med(b["wall_s"] for b in bares),
         "ratio": med(r["wall_s"] / b["wall_s"] for r, b in zip(runs, bares)),
+        "loop_only_ratio": med(r["loop_only_wall_s"] / b["wall_s"] for r, b in zip(runs, bares)),
         "peak_rss_main_mb": max(r["rss_main_mb"] for r in runs),
         "peak_rss_writer_mb": max(r["rss_writer_mb"] for r in runs),
         "file_mb": runs[-1]["file_mb"],
