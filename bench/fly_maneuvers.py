@@ -91,7 +91,6 @@ def main(argv=None) -> int:
     lo = {"h": math.inf, "V": math.inf, "roll": math.inf, "pitch": math.inf, "nz": math.inf}
     hi = {k: -math.inf for k in lo}
     t_lo, t_hi = dict.fromkeys(lo, 0.0), dict.fromkeys(lo, 0.0)
-    rows = []  # (index, start, description)
     current = None
     end = ("duration", f"flew {duration:.0f} s")
     t_pilot = 0.0

@@ -517,7 +517,6 @@ class VirtualPilot(InputSource):
 
     # -- protocol ---------------------------------------------------------------------------
     def reset(self, trim: Controls, state: AircraftState) -> None:
-        g = self.gains
         self._t = state.t_s
         self.alt_ref = state.h_m
         self.hdg_ref = state.heading_rad
