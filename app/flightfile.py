@@ -460,7 +460,23 @@ def _write_rows(ds: h5py.Dataset, start: int, rows: np.ndarray) -> None:
     ds.id.write(mspace, fspace, np.ascontiguousarray(rows, dtype=np.float64))
 
 
-class FlightWriter:
+class _WriterContext:
+    """``with`` support shared by both writers: an exception aborts (keeps the ``.part``),
+    a normal exit closes a writer that was not closed yet."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._closed:
+            return
+        if exc_type is not None:
+            self.abort()
+        else:
+            self.close("unspecified", "the writer left its with-block without close()")
+
+
+class FlightWriter(_WriterContext):
     """Write one flight to ``path`` through a temporary ``path.part`` in SWMR mode.
 
     Parameters
@@ -744,18 +760,6 @@ class FlightWriter:
             except Exception:
                 pass
 
-    def __enter__(self) -> "FlightWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        """On an exception, abort (keep the ``.part``); otherwise close if not yet closed."""
-        if self._closed:
-            return
-        if exc_type is not None:
-            self.abort()
-        else:
-            self.close("unspecified", "the writer left its with-block without close()")
-
     def __del__(self):
         try:
             self.abort()
@@ -895,7 +899,7 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source) -> No
             pass
 
 
-class BackgroundFlightWriter:
+class BackgroundFlightWriter(_WriterContext):
     """:class:`FlightWriter` in a child process, so the caller does not pay for HDF5 and gzip.
 
     Same parameters, methods and file content as :class:`FlightWriter`. Each call is
@@ -1127,18 +1131,6 @@ class BackgroundFlightWriter:
             pass
         finally:
             self._hang_up(timeout=30.0)
-
-    def __enter__(self) -> "BackgroundFlightWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        """On an exception, abort (keep the ``.part``); otherwise close if not yet closed."""
-        if self._closed:
-            return
-        if exc_type is not None:
-            self.abort()
-        else:
-            self.close("unspecified", "the writer left its with-block without close()")
 
 
 # --------------------------------------------------------------------------------------------
@@ -1486,7 +1478,8 @@ def recover(part_path, out_path=None) -> pathlib.Path:
     """Make a finished flight file of the ``.part`` left by a killed (or aborted) run.
 
     Every group is cut to consistent lengths: truth to the rows durable in every truth
-    dataset (N), imu to ``min(M, N - 1)`` rows, pilot and events to the rows with
+    dataset and covered by the durable imu rows (N = min(N_truth, M + 1)), imu to ``N - 1``
+    rows, pilot and events to the rows with
     ``time_s <=`` the last truth time. The result has the same schema and compression, with
     ``complete = 0``, ``end_reason = "killed"``, ``duration_s`` = last truth time and
     ``samples = N``. Memory use is O(:data:`COPY_ROWS`).
@@ -1531,7 +1524,9 @@ def recover(part_path, out_path=None) -> pathlib.Path:
                     if f"{g}/{c.name}" not in src:
                         raise FlightFileError(f"{src_path}: lacks the dataset /{g}/{c.name}; it cannot be recovered")
             groups = {g: _GroupSource(src, g) for g in _ROW_GROUPS}
-            n = groups["truth"].rows
+            # A kill can land between a flush's truth and imu writes: keep only truth rows that
+            # have their increments, so the recovered file keeps M = N - 1.
+            n = min(groups["truth"].rows, groups["imu"].rows + 1)
             if n == 0:
                 raise FlightFileError(f"{src_path}: holds no truth samples (killed before its first flush); nothing to recover")
             t_last = float(groups["truth"].read("time_s", n - 1, n)[0])
