@@ -54,6 +54,8 @@ PILOT_KINDS = ("maneuvers", "stick", "none")
 INTERPOLATIONS = ("linear", "step")
 DEFAULT_AIRCRAFT = "c172p"
 MAX_DURATION_S = 86400.0
+#: seeds are stored as int64 in the flight file (``/seed``, docs/flight-file.md)
+MAX_SEED = 2**63 - 1
 
 _TOP_KEYS = ("name", "description", "aircraft", "duration_s", "seed", "freeze_fuel",
              "rates", "initial", "pilot", "sensors")
@@ -185,7 +187,7 @@ class Scenario:
         ctx = _Context(f"{where} (override)")
         changes: dict[str, object] = {}
         if duration_s is not None:
-            changes["duration_s"] = _check_duration(ctx, duration_s)
+            changes["duration_s"] = _check_sins_update(ctx, _check_duration(ctx, duration_s), self.rates)
         if seed is not None:
             changes["seed"] = _check_seed(ctx, seed)
         if aircraft is not None:
@@ -254,8 +256,8 @@ def _load_file(path: pathlib.Path, source: str) -> Scenario:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8",
-                            source=source) from None
+        raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files must be UTF-8: "
+                            "save it as UTF-8", source=source) from None
     return parse_scenario(text, source=source, path=path.resolve())
 
 
@@ -408,7 +410,16 @@ def _check_duration(ctx, value) -> float:
 
 
 def _check_seed(ctx, value) -> int:
-    return _integer(ctx, {"seed": value}, "seed", "", 0, None)
+    return _integer(ctx, {"seed": value}, "seed", "", 0, MAX_SEED)
+
+
+def _check_sins_update(ctx, duration_s: float, rates: Rates) -> float:
+    """A flight must hold one SINS update (two IMU samples) for ``flightnav replay``."""
+    shortest = 2.0 / rates.imu_hz
+    if duration_s < shortest - 1e-12:
+        ctx.fail("duration_s", f"{_fmt(duration_s)} is shorter than one SINS update (two IMU samples at "
+                               f"rates.imu_hz = {rates.imu_hz}); allowed {_fmt(shortest)} to {_fmt(MAX_DURATION_S)}")
+    return duration_s
 
 
 def _check_aircraft(ctx, value, key="aircraft") -> str:
@@ -593,6 +604,7 @@ def _build(ctx: _Context, data: dict, text: str, path, default_name: str) -> Sce
     seed = _check_seed(ctx, data["seed"]) if "seed" in data else 0
     freeze_fuel = _boolean(ctx, data, "freeze_fuel", "", True)
     rates = _parse_rates(ctx, data)
+    _check_sins_update(ctx, duration_s, rates)
     initial, trim = _parse_initial(ctx, data)
     pilot = _parse_pilot(ctx, data)
     sensors = _parse_sensors(ctx, data)

@@ -9,7 +9,7 @@ Frames
     ``i``  inertial (Earth-centred, non-rotating).
     ``e``  Earth-centred Earth-fixed (WGS-84), rotating at ``OMEGA_IE`` about its z axis.
     ``n``  local-level navigation frame, **East-North-Up** (x east, y north, z up), tangent to
-           the WGS-84 ellipsoid at the geodetic latitude, as in the paper (PAPER.md).
+           the WGS-84 ellipsoid at the geodetic latitude, as in the paper (docs/paper.md).
     ``b``  body frame, **Right-Forward-Up** (x out of the right wing, y out of the nose,
            z up through the canopy), the usual companion of ENU in the strapdown literature
            (Qin Yongyuan, *Inertial Navigation*, 2nd ed., 2014, §9; Yan Gongmin's PSINS).

@@ -195,7 +195,7 @@ class Sins:
     vertical : {"baro", "height-aid", "free"}
         Vertical channel: third-order barometric loop (:func:`baro_loop_gains`, needs
         ``h_ref``), height replaced by ``h_ref`` after each update, or unaided (diverges with
-        a time constant of ~570 s; NOTES.md).
+        a time constant of ~570 s; docs/paper.md).
     baro_tau_s : float
         Time constant of the baro loop, s.
     """

@@ -1,6 +1,6 @@
 """The 15-state error model (nav.errorstate) against the mechanization it linearizes.
 
-``F`` is not compared with a printed equation (the paper's have typos, PAPER.md) but with the
+``F`` is not compared with a printed equation (the paper's have typos, docs/paper.md) but with the
 compiled SINS itself (``nav.kernels.sins_run``, the engine of every replay): the SINS is run
 over one second of flight from a true state and from states perturbed in each of the 15
 error directions (central differences), giving the mechanization's own transition matrix

@@ -46,7 +46,7 @@ def test_jsbsim_gravitation_reproduced():
         lat, lon, h = ac.fdm["position/lat-geod-rad"], ac.fdm["position/long-gc-rad"], ac.fdm["position/geod-alt-ft"] * FT
         g = np.linalg.norm(jsbsim_gravitation_e(lat, lon, h))
         assert g == pytest.approx(ac.fdm["accelerations/gravity-ft_sec2"] * FT, rel=1e-10)
-    # and the difference to normal gravity is the one NOTES.md tabulates (29 N, 1000 m: +3.0e-5 up)
+    # and the difference to normal gravity is the one docs/paper.md gives (29 N, 1000 m: +3.0e-5 up)
     dg = jsbsim_gravity_n(math.radians(29.0), 0.0, 1000.0) - earth.gravity_n(math.radians(29.0), 1000.0)
     assert -dg[2] == pytest.approx(3.0e-5, abs=0.2e-5)  # |g_J2| larger: more negative 'up' component
     assert abs(dg[1]) == pytest.approx(2.7e-5, abs=0.3e-5)

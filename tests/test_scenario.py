@@ -356,7 +356,7 @@ def test_errors_name_the_file(tmp_path):
     (_with_initial(lat_deg="nan"), "initial.lat_deg: nan out of range"),
     (BASE.replace("duration_s = 10.0", "duration_s = 0"), "duration_s: 0 out of range; allowed > 0 to 86400"),
     (BASE.replace("duration_s = 10.0", "duration_s = 86401"), "duration_s: 86401 out of range"),
-    (BASE.replace("duration_s = 10.0", "duration_s = 1\nseed = -1"), "seed: -1 out of range; allowed 0 or more"),
+    (BASE.replace("duration_s = 10.0", "duration_s = 1\nseed = -1"), "seed: -1 out of range; allowed 0 to 9223372036854775807"),
     (BASE + "[rates]\nsim_hz = 50\n", "rates.sim_hz: 50 out of range; allowed 100 to 1000"),
     (BASE + "[rates]\npilot_hz = 400\n", "rates.pilot_hz: 400 out of range; allowed 1 to 200"),
     (BASE + "[pilot]\nkind = 'stick'\ntremor = 0.3\n[pilot.stick]\ntime_s = [0]\n",
@@ -375,7 +375,7 @@ def test_errors_name_the_file(tmp_path):
     (_with_initial(trim='"yes"'), "initial.trim: must be true or false, got 'yes'"),
     (_with_initial(alt_m="true"), "initial.alt_m: must be a number (0 to 20000), got True"),
     (BASE.replace("duration_s = 10.0", "duration_s = '10'"), "duration_s: must be a number"),
-    (BASE.replace("duration_s = 10.0", "duration_s = 1\nseed = 1.0"), "seed: must be an integer (0 or more), got 1.0"),
+    (BASE.replace("duration_s = 10.0", "duration_s = 1\nseed = 1.0"), "seed: must be an integer (0 to 9223372036854775807), got 1.0"),
     (BASE.replace("duration_s = 10.0", "duration_s = 1\nfreeze_fuel = 'no'"), "freeze_fuel: must be true or false"),
     (BASE.replace("duration_s = 10.0", "duration_s = 1\nname = 3"), "name: must be a string, got 3"),
     (BASE.replace("duration_s = 10.0", "duration_s = 1\nname = ''"), "name: must not be empty"),
@@ -549,3 +549,51 @@ def test_assets_path():
     for bad in ("..", "/etc/passwd", "scenarios/../../x"):
         with pytest.raises(ValueError):
             assets.path(bad)
+
+
+# --------------------------------------------------------------------------- issue 9
+
+
+def test_seeds_are_int64():
+    assert parse_scenario(f"seed = {2**63 - 1}\n" + BASE).seed == 2**63 - 1
+    with pytest.raises(ScenarioError, match=r"seed: 9223372036854775808 out of range; allowed 0 to 9223372036854775807"):
+        parse_scenario(f"seed = {2**63}\n" + BASE)
+    with pytest.raises(ScenarioError, match="seed"):
+        parse_scenario(BASE).with_overrides(seed=2**63)
+    assert sc.MAX_SEED == 2**63 - 1
+    from app import cli
+
+    assert cli.MAX_SEED == sc.MAX_SEED
+
+
+def test_duration_holds_one_sins_update():
+    assert parse_scenario(BASE.replace("duration_s = 10.0", "duration_s = 0.01")).duration_s == 0.01
+    with pytest.raises(ScenarioError, match=r"duration_s: 0.005 is shorter than one SINS update.*allowed 0.01 to"):
+        parse_scenario(BASE.replace("duration_s = 10.0", "duration_s = 0.005"))
+    with pytest.raises(ScenarioError, match=r"duration_s: 0.01 is shorter than one SINS update.*imu_hz = 100"):
+        parse_scenario(BASE.replace("duration_s = 10.0", "duration_s = 0.01") + "[rates]\nimu_hz = 100\n")
+    with pytest.raises(ScenarioError, match="override.*SINS update"):
+        parse_scenario(BASE).with_overrides(duration_s=0.001)
+
+
+def test_the_paper_scenario_has_the_papers_fixed_initial_errors():
+    from nav import sensors as S
+
+    s = load_scenario("paper")
+    assert s.sensors == {"imu": "paper", "gnss": "paper", "baro": "default", "initial_errors": "paper"}
+    spec = S.load_initial_spec(s.sensors["initial_errors"])
+    arcsec = DEG / 3600.0
+    assert spec.roll_rad == pytest.approx(10 * arcsec) and spec.pitch_rad == pytest.approx(10 * arcsec)
+    assert spec.heading_rad == pytest.approx(60 * arcsec)
+    # fixed, not random, and no velocity or position error
+    assert spec.roll_sigma_rad == spec.pitch_sigma_rad == spec.heading_sigma_rad == 0.0
+    for a in (spec.vel_n_m_s, spec.vel_sigma_m_s, spec.pos_n_m, spec.pos_sigma_m):
+        assert not np.any(a)
+
+
+def test_a_scenario_that_is_not_utf8_is_one_line(tmp_path):
+    f = tmp_path / "latin1.toml"
+    f.write_bytes(('description = "caf\u00e9"\n' + BASE).encode("latin-1"))
+    with pytest.raises(ScenarioError, match="latin1.toml: not UTF-8 text.*must be UTF-8") as e:
+        load_scenario(f)
+    assert "\n" not in str(e.value)
