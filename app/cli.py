@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
 EXIT_ENDED_EARLY = 3  #: the flight ended before its duration (crash, envelope); its file is saved
+MAX_SEED = 2**63 - 1  #: seeds are stored as int64 (app.scenario.MAX_SEED)
 
 
 class UserError(Exception):
@@ -22,6 +25,15 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not usage + traceback-looking text
         sys.stderr.write(f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
         raise SystemExit(EXIT_USAGE)
+
+    def parse_args(self, args=None, namespace=None):
+        # argparse hands a subcommand's unknown options back to the top parser, whose error
+        # would point to 'flightnav --help': report them from the subcommand's parser
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            parser = getattr(self, "subcommands", {}).get(getattr(ns, "command", None), self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
 
 
 def _positive_float(text: str) -> float:
@@ -39,8 +51,8 @@ def _seed(text: str) -> int:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    if not 0 <= v <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"{text!r} out of range; seeds are 0 to 2**63 - 1 = {MAX_SEED} (stored as int64)")
     return v
 
 
@@ -68,39 +80,41 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="flightnav", description="Pilot-in-the-loop flight simulation for inertial navigation.")
     p.add_argument("--version", action="store_true", help="print the flightnav and JSBSim versions and exit")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    p.subcommands = sub.choices  # name -> parser, for the errors of parse_args
 
     r = sub.add_parser("run", help="fly a scenario headless and save its flight file")
     r.add_argument("scenario", help="scenario file, or the name of a shipped one (see 'flightnav scenarios')")
-    r.add_argument("-o", "--output", type=Path, help="flight file to write (default: flights/NAME-YYYYmmdd-HHMMSS.h5)")
-    r.add_argument("--duration", type=_positive_float, metavar="S", help="override the scenario's duration, s")
-    r.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed")
+    r.add_argument("-o", "--output", type=Path, metavar="FILE.h5", help="flight file to write (default: flights/NAME-YYYYmmdd-HHMMSS.h5)")
+    r.add_argument("--duration", type=_positive_float, metavar="S",
+                   help="override the scenario's duration, s (at least one SINS update: two IMU samples)")
+    r.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed (0 to 2**63 - 1)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--force", action="store_true", help="overwrite the output file if it exists")
 
     i = sub.add_parser("info", help="summarize a flight file")
-    i.add_argument("file", type=Path)
+    i.add_argument("file", type=Path, help="a flight file (.h5)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
 
     rc = sub.add_parser("recover", help="turn the .part file of a killed run into a valid flight file")
     rc.add_argument("file", type=Path, help="the FILE.h5.part left behind")
-    rc.add_argument("-o", "--output", type=Path, help="output file (default: FILE.h5)")
+    rc.add_argument("-o", "--output", type=Path, metavar="OUT", help="output file (default: FILE.h5; never overwritten)")
 
-    rp = sub.add_parser("replay", help="run a saved flight through the navigation again (pure SINS), with chosen sensors")
-    rp.add_argument("flight", type=Path, help="a flight file written by 'flightnav run'")
+    rp = sub.add_parser("replay", help="run a saved flight through the pure SINS and the SINS/BDII filter again, with chosen sensors")
+    rp.add_argument("flight", type=Path, help="a flight file written by 'flightnav run' or 'flightnav fly'")
     rp.add_argument("--imu", metavar="PRESET|FILE", help="IMU error model (default: the flight scenario's [sensors] imu)")
-    rp.add_argument("--gnss", metavar="PRESET|FILE|off", help="BDII receiver model (default: the scenario's)")
+    rp.add_argument("--gnss", metavar="PRESET|FILE|off", help="BDII receiver model for the filter and the receiver-alone error (default: the scenario's)")
     rp.add_argument("--baro", metavar="PRESET|FILE|off", help="barometric altimeter model (default: the scenario's)")
     rp.add_argument("--initial-errors", metavar="PRESET|FILE", help="initial navigation errors (default: the scenario's)")
-    rp.add_argument("--filter", default="sins-bdii", help="sins-bdii (default: pure SINS and the SINS/BDII filter) or none (pure SINS)")
+    rp.add_argument("--filter", default="sins-bdii", metavar="sins-bdii|none", help="sins-bdii (default: pure SINS and the SINS/BDII filter) or none (pure SINS)")
     rp.add_argument("--outage", action="append", type=_interval, default=[], metavar="START:END",
                     help="BDII outage from START to END s of flight (repeatable)")
     rp.add_argument("--runs", type=_count, default=1, metavar="N", help="Monte Carlo runs (run 0: the flight's seeds; run i: seed + i)")
-    rp.add_argument("--workers", type=_count, default=None, metavar="K", help="worker processes for the runs (default: the CPU count)")
+    rp.add_argument("--workers", type=_count, default=None, metavar="K", help="worker processes for the runs (default: the CPU count, at most N)")
     rp.add_argument("--sensor-states", default="markov", choices=("markov", "random-constant"),
                     help="the filter's gyro/accelerometer error states (default markov)")
     rp.add_argument("--open-loop", action="store_true", help="open-loop (feed-forward) filter instead of closed-loop feedback")
-    rp.add_argument("--attitude", default="two-sample", help="SINS attitude algorithm: two-sample (default) or single-sample")
-    rp.add_argument("--vertical", default="baro", help="vertical channel: baro (third-order baro loop, default), height-aid (true height) or free")
+    rp.add_argument("--attitude", default="two-sample", metavar="two-sample|single-sample", help="SINS attitude algorithm: two-sample (default) or single-sample")
+    rp.add_argument("--vertical", default="baro", metavar="baro|height-aid|free", help="vertical channel: baro (third-order baro loop, default), height-aid (true height) or free")
     rp.add_argument("--baro-tau", type=_positive_float, default=None, metavar="S", help="time constant of the baro loop, s (default 100)")
     rp.add_argument("--seed", type=_seed, metavar="N", help="draw new sensor errors from this master seed (default: the flight's own seeds)")
     rp.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary JSON here")
@@ -119,11 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--rrd", type=Path, metavar="FILE", help="also write the Rerun recording to FILE (.rrd)")
     fl.add_argument("--no-viewer", action="store_true", help="do not spawn the Rerun viewer")
     fl.add_argument("--no-window", action="store_true", help="no HUD window (headless: as fast as possible unless --realtime)")
-    fl.add_argument("--duration", type=_positive_float, metavar="S", help="end the flight after S s (default: until Esc)")
+    fl.add_argument("--duration", type=_positive_float, metavar="S",
+                    help="end the flight after S s (default: until Esc; at least one SINS update: two IMU samples)")
     fl.add_argument("--speed", metavar="X", help="initial time acceleration: 1, 2, 4, 8 or max (keys [ and ] change it)")
     fl.add_argument("--realtime", action="store_true", help="headless: pace the flight to the wall clock (at --speed)")
-    fl.add_argument("-o", "--output", type=Path, help="flight file (default: flights/NAME-YYYYmmdd-HHMMSS.h5)")
-    fl.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed")
+    fl.add_argument("-o", "--output", type=Path, metavar="FILE.h5", help="flight file (default: flights/NAME-YYYYmmdd-HHMMSS.h5)")
+    fl.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed (0 to 2**63 - 1)")
     fl.add_argument("--controls", type=Path, metavar="FILE", help="user controls file over assets/controls.toml (docs/controls.md)")
 
     sub.add_parser("scenarios", help="list the shipped scenarios")
@@ -139,16 +154,22 @@ def _cmd_run(args) -> int:
 
     try:
         sc = load_scenario(args.scenario)
+        if args.duration is not None and args.duration < 2.0 / sc.rates.imu_hz:
+            shortest = 2.0 / sc.rates.imu_hz
+            raise UserError(f"--duration {args.duration:g}: shorter than one SINS update (two IMU samples, "
+                            f"{shortest:g} s at {sc.rates.imu_hz} Hz); give --duration {shortest:g} or more")
         sc = sc.with_overrides(duration_s=args.duration, seed=args.seed)
     except ScenarioError as e:
         raise UserError(str(e)) from None
     out = args.output or default_output(sc.name)
+    if out.is_dir():
+        raise UserError(f"output {out} is a directory; name a file in it, e.g. -o {out / (sc.name + '.h5')}")
     if out.suffix not in (".h5", ".hdf5"):
         raise UserError(f"output {out}: use a .h5 file name")
     if out.exists() and not args.force:
         raise UserError(f"output {out} exists; choose another name with -o or pass --force")
     try:
-        path, (reason, detail), stats = fly_scenario(sc, out, progress=not args.quiet)
+        path, (reason, detail), stats = fly_scenario(sc, out, progress=not args.quiet, overwrite=args.force)
     except (AircraftError, FlightFileError) as e:
         raise UserError(str(e)) from None
     rtf = stats["sim_s"] / stats["wall_s"] if stats["wall_s"] > 0 else float("inf")
@@ -156,6 +177,9 @@ def _cmd_run(args) -> int:
         f"flightnav: saved {path}: {sc.aircraft}, {stats['sim_s']:.1f} s flown ({reason}{': ' + detail if detail else ''}), "
         f"{stats['wall_s']:.1f} s wall, {rtf:.0f}x real time"
     )
+    if path != out:  # a file appeared at -o while flying: kept, and the flight saved beside it
+        raise UserError(f"output {out} appeared while flying and was not overwritten (no --force); "
+                        f"the flight is saved as {path} instead: move it where you want it")
     if reason == "duration":
         return 0
     return 130 if reason == "interrupted" else EXIT_ENDED_EARLY
@@ -196,6 +220,26 @@ def _cmd_recover(args) -> int:
     return 0
 
 
+def _check_writable(flag: str, path: Path, folder: Path) -> None:
+    """Refuse ``flag path`` now, not after the replay, unless files can be made in ``folder``
+    (or, if it does not exist yet, in its nearest existing ancestor, where it will be created)."""
+    probe = folder
+    try:
+        while not probe.exists():
+            probe = probe.parent
+    except OSError as e:
+        raise UserError(f"{flag} {path}: cannot check {probe} ({e.strerror or e}); choose another path") from None
+    if not probe.is_dir():
+        raise UserError(f"{flag} {path}: {probe} is not a folder; choose a path in a writable folder")
+    try:
+        fd, name = tempfile.mkstemp(prefix=".flightnav-probe-", dir=probe)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as e:
+        raise UserError(f"{flag} {path}: cannot write in {probe} ({e.strerror or e}); "
+                        "choose a path in a writable folder") from None
+
+
 def _cmd_replay(args) -> int:
     import shlex
 
@@ -204,8 +248,26 @@ def _cmd_replay(args) -> int:
 
     if args.summary is not None and args.summary.suffix != ".json":
         raise UserError(f"--summary {args.summary}: use a .json file name")
+    if args.summary is not None:
+        if args.summary.is_dir():
+            raise UserError(f"--summary {args.summary}: is a folder; name a .json file")
+        _check_writable("--summary", args.summary, args.summary.parent)
     if args.report is not None and args.report.exists() and not args.report.is_dir():
         raise UserError(f"--report {args.report}: exists and is not a directory; name a directory")
+    if args.report is not None:  # the report is built beside DIR and moved in whole
+        _check_writable("--report", args.report, args.report.parent)
+        if args.report.is_dir():
+            _check_writable("--report", args.report, args.report)
+        from .replay import check_report_dir  # new, empty or a previous report only
+
+        try:
+            check_report_dir(args.report)
+        except ReplayError as e:
+            raise UserError(str(e)) from None
+    if args.rrd is not None and args.rrd.suffix != ".rrd":
+        raise UserError(f"--rrd {args.rrd}: use a .rrd file name")
+    if args.spawn and args.rrd is None:
+        raise UserError("--spawn needs --rrd FILE.rrd")
     settings = ReplaySettings(imu=args.imu, gnss=args.gnss, baro=args.baro, initial_errors=args.initial_errors,
                               filter=args.filter, seed=args.seed, attitude=args.attitude, vertical=args.vertical,
                               outages=list(args.outage), runs=args.runs,
@@ -224,24 +286,23 @@ def _cmd_replay(args) -> int:
     print(f"flightnav: replayed {args.flight}: {format_line(result)}")
     if result.summary["settings"].get("outages_from_events"):
         print(f"flightnav: BDII outages from the flight's events: {result.summary['settings']['outages_s']}")
-    if args.summary is not None:
-        print(f"flightnav: summary {write_summary(result, args.summary)}")
-    if args.report is not None:
-        command = "flightnav " + " ".join(shlex.quote(a) for a in args.argv)
-        print(f"flightnav: report {write_report(result, args.report, command)}")
+    try:
+        if args.summary is not None:
+            print(f"flightnav: summary {write_summary(result, args.summary)}")
+        if args.report is not None:
+            command = "flightnav " + " ".join(shlex.quote(a) for a in args.argv)
+            print(f"flightnav: report {write_report(result, args.report, command)}")
+    except ReplayError as e:
+        raise UserError(str(e)) from None
     if args.rrd is not None:
         from .live import view_flight
 
-        if args.rrd.suffix != ".rrd":
-            raise UserError(f"--rrd {args.rrd}: use a .rrd file name")
         try:
             v = view_flight(args.flight, rrd=args.rrd, spawn=args.spawn, outages=settings.outages or None,
                             log=lambda m: print(f"flightnav: {m}"))
         except Exception as e:  # the viewer is optional: say why in one line
             raise UserError(f"--rrd {args.rrd}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
         print(f"flightnav: recording {v.get('rrd') or args.rrd}")
-    elif args.spawn:
-        raise UserError("--spawn needs --rrd FILE.rrd")
     return 0
 
 
@@ -251,6 +312,8 @@ def _cmd_fly(args) -> int:
 
     out = args.output
     if out is not None:
+        if out.is_dir():
+            raise UserError(f"output {out} is a directory; name a file in it, e.g. -o {out / 'flight.h5'}")
         if out.suffix not in (".h5", ".hdf5"):
             raise UserError(f"output {out}: use a .h5 file name")
         if out.exists():
@@ -302,6 +365,11 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios, "fly": _cmd_fly}[args.command]
     try:
+        if args.command in ("run", "replay", "fly"):  # a line on stderr if numba compiles (nav.kernels)
+            from nav.kernels import first_compile_note
+
+            with first_compile_note(args.command):
+                return handler(args)
         return handler(args)
     except UserError as e:
         sys.stderr.write(f"flightnav: error: {e}\n")
@@ -309,6 +377,28 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("flightnav: interrupted\n")
         return 130
+
+
+def _quiet_on_closed_stdout(main_fn):
+    """``flightnav info F | head -1``: when the reader of stdout goes away, stop quietly (no
+    BrokenPipeError traceback), with exit status 1, as the Python documentation recommends."""
+
+    @functools.wraps(main_fn)
+    def wrapper(argv=None) -> int:
+        try:
+            code = main_fn(argv)
+            sys.stdout.flush()  # a closed pipe shows here, not in Python's flush at exit
+            return code
+        except BrokenPipeError:
+            # Python flushes stdout again at exit: point it at devnull so that cannot fail
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            return EXIT_FAILURE
+
+    return wrapper
+
+
+main = _quiet_on_closed_stdout(main)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,10 @@ Writing
     killed with SIGKILL leaves a ``.part`` and a journal that together hold every row appended.
     :meth:`close <FlightWriter.close>` writes the last rows and the final attributes, deletes
     the journal and renames the ``.part`` to ``PATH`` atomically: a file under the final name
-    is always finished. :class:`BackgroundFlightWriter` has the same API but leaves the HDF5
+    is always finished, and the rename never replaces a file unless asked (``overwrite``). A
+    writer holds the lock ``PATH.lock`` for its lifetime (:class:`_WriteLock`), so a second
+    writer and :func:`recover` refuse a flight still being written.
+    :class:`BackgroundFlightWriter` has the same API but leaves the HDF5
     and gzip work to a child process that follows the journal, so the simulation loop only
     pays for checking each block and one ``writev``.
 Reading
@@ -35,6 +38,8 @@ import bisect
 import collections
 import collections.abc as _abc
 import datetime as _dt
+import errno
+import fcntl
 import math
 import os
 import pathlib
@@ -421,6 +426,223 @@ def _fsync(path: pathlib.Path) -> None:
             os.close(dfd)
     except OSError:
         pass
+
+
+# --------------------------------------------------------------------------------------------
+# Writer lock and final rename
+# --------------------------------------------------------------------------------------------
+
+
+def _lock_path(path: pathlib.Path) -> pathlib.Path:
+    """The lock file of a flight being written to ``path``: ``path.lock`` (``FILE.h5.lock``)."""
+    return path.with_name(path.name + ".lock")
+
+
+def _lock_of_part(part: pathlib.Path) -> pathlib.Path | None:
+    """The lock file of the writer of ``part`` (``FILE.h5.part`` -> ``FILE.h5.lock``); None
+    for a file without the ``.part`` suffix."""
+    if not part.name.endswith(".part") or len(part.name) == len(".part"):
+        return None
+    return _lock_path(part.with_name(part.name[: -len(".part")]))
+
+
+def _same_file(fd: int, path: pathlib.Path) -> bool:
+    """Is ``path`` still the file open as ``fd`` (not deleted or replaced meanwhile)?"""
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _lock_holder(fd: int) -> str:
+    """`` (process N)`` from the pid the lock's holder wrote in it, or ``""``."""
+    try:
+        pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    except OSError:
+        return ""
+    return f" (process {pid})" if pid.isdigit() else ""
+
+
+def _still_written(part: pathlib.Path, holder: str, fix: str) -> FlightFileError:
+    return FlightFileError(f"{part}: a flight is still being written to it{holder}; {fix}")
+
+
+class _WriteLock:
+    """The lock a flight holds on its output path for as long as it is being written.
+
+    An exclusive ``flock`` on ``FILE.h5.lock`` beside the ``.part``, taken by the process that
+    creates the writer, before the ``.part`` exists. A :class:`BackgroundFlightWriter` hands
+    the same open file to its child, so the lock lasts while either process lives: a second
+    writer to the same path and :func:`recover` of its ``.part`` see it and refuse. The kernel
+    drops the lock when both are gone, however they end (SIGKILL included); the file itself
+    is deleted at :meth:`release`, and one left by a killed run is only a name (no lock).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The flight's final path.
+    fd : int, optional
+        An open descriptor of the lock file that already holds the lock (in the child).
+    """
+
+    def __init__(self, path: pathlib.Path, fd: int | None = None):
+        self.path = _lock_path(path)
+        self.fd = -1
+        if fd is not None:
+            self.fd = fd
+            return
+        part = _part_path(path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FlightFileError(f"{path.parent}: cannot create the directory ({_h5err(exc)}); "
+                                  f"choose another output path") from None
+        for _ in range(100):  # another writer may delete the file between our open and flock
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            except OSError as exc:
+                raise FlightFileError(f"{self.path}: cannot create the lock file ({_h5err(exc)}); "
+                                      f"check the output path and its permissions") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                holder = _lock_holder(fd)
+                os.close(fd)
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+                    raise _still_written(part, holder, "wait for that run to end, or choose another output path "
+                                                       "with -o") from None
+                return  # no locks on this file system: write unlocked
+            if _same_file(fd, self.path):
+                break
+            os.close(fd)
+        else:
+            return
+        self.fd = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        except OSError:
+            pass
+
+    def release(self) -> None:
+        """Delete the lock file (if it is still ours) and close it: the lock goes once every
+        process sharing it has closed it (idempotent)."""
+        if self.fd < 0:
+            return
+        if _same_file(self.fd, self.path):
+            try:
+                self.path.unlink()
+            except OSError:
+                pass
+        try:
+            os.close(self.fd)
+        except OSError:
+            pass
+        self.fd = -1
+
+
+def _check_not_written(part: pathlib.Path, fix: str, remove_stale: bool = False) -> None:
+    """Raise :class:`FlightFileError` if a writer holds the lock of ``part``; with
+    ``remove_stale``, delete a lock file nobody holds (left by a killed run)."""
+    lock = _lock_of_part(part)
+    if lock is None:
+        return
+    try:
+        fd = os.open(lock, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return  # no lock file: no writer (every writer creates it before its .part)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+                raise _still_written(part, _lock_holder(fd), fix) from None
+            return
+        if remove_stale and _same_file(fd, lock):
+            try:
+                lock.unlink()
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+
+
+def _numbered_path(path: pathlib.Path, n: int) -> pathlib.Path:
+    """``FILE-n.h5`` beside ``FILE.h5``."""
+    return path.with_name(f"{path.stem}-{n}{path.suffix}")
+
+
+def _publish(part: pathlib.Path, path: pathlib.Path, overwrite: bool) -> pathlib.Path:
+    """Give the finished ``part`` its final name; return that name.
+
+    With ``overwrite``, one atomic ``os.replace``. Otherwise never replaces a file: a hard
+    link to ``path`` (which fails if anything appeared there since the run started), then the
+    ``.part`` is unlinked; if ``path`` is taken, the flight gets the first free
+    ``FILE-2.h5``, ``FILE-3.h5``... instead. On a file system without hard links: a check,
+    then ``os.replace`` (not atomic against another process creating the name meanwhile).
+    """
+    if overwrite:
+        os.replace(part, path)
+        return path
+    target, n = path, 2
+    while True:
+        try:
+            os.link(part, target)
+        except FileExistsError:
+            pass
+        except OSError:
+            if not os.path.lexists(target):
+                os.replace(part, target)
+                return target
+        else:
+            os.unlink(part)
+            return target
+        if n > 10_000:
+            raise FileExistsError(errno.EEXIST, f"{path} and {n - 2} numbered names beside it exist")
+        target, n = _numbered_path(path, n), n + 1
+
+
+def _superblock_eof(p: pathlib.Path) -> tuple[int, int] | None:
+    """``(physical size, end of file the HDF5 superblock records)`` of ``p``, or None if no
+    superblock is found (not HDF5: HDF5's own open says so)."""
+    try:
+        with open(p, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            at = 0
+            while at + 64 <= size:  # the superblock is at 0, 512, 1024, 2048... (after a user block)
+                f.seek(at)
+                head = f.read(128)
+                if head[:8] == b"\x89HDF\r\n\x1a\n":
+                    version = head[8]
+                    if version >= 2:  # signature, version, offset and length sizes, flags, then addresses
+                        off, pos = head[9], 12
+                    elif version in (0, 1):
+                        off, pos = head[13], 24 + (4 if version == 1 else 0)
+                    else:
+                        return None
+                    if off not in (2, 4, 8) or len(head) < pos + 3 * off:
+                        return None
+                    # base address, then (v2+) the extension's or (v0/1) the free space's, then the end of file
+                    # (HDF5 compares it with the file's size as it is, user block included)
+                    eof = int.from_bytes(head[pos + 2 * off:pos + 3 * off], "little")
+                    return size, eof
+                at = 512 if at == 0 else 2 * at
+    except OSError:
+        return None
+    return None
+
+
+def _check_size(p: pathlib.Path) -> None:
+    """Refuse a file shorter than its HDF5 superblock says, before HDF5 opens it: HDF5 refuses
+    it in a plain open, but in a SWMR read (what :func:`recover` uses) it skips that check and
+    then retries its reads past the end for ever."""
+    got = _superblock_eof(p)
+    if got is not None and got[0] < got[1]:
+        size, eof = got
+        what = "copy it again from its source, with its journal segments" if p.name.endswith(".part") else \
+            "copy the file again from its source"
+        raise FlightFileError(f"{p}: is truncated ({size} bytes, its HDF5 header says {eof}); {what}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -848,12 +1070,18 @@ class _Store:
         Attributes to write, from :func:`_check_header`.
     run_id : bytes
         Identifier of the run's journal, stored as ``/_journal`` attribute ``id``.
+    overwrite : bool
+        At close, replace a file that has the final name (else the flight takes another
+        name, see :func:`_publish`).
     """
 
-    def __init__(self, path, header: dict, run_id: bytes):
+    def __init__(self, path, header: dict, run_id: bytes, overwrite: bool = False):
         self.path = pathlib.Path(path)
         self.part_path = part = _part_path(self.path)
+        self.overwrite = overwrite
         self.f: h5py.File | None = None
+        if self.path.is_dir():
+            raise FlightFileError(f"{self.path}: is a directory; name a .h5 file as the output path")
         if part.exists():
             raise FlightFileError(
                 f"{part}: already exists, left by an earlier run that did not finish; "
@@ -1016,7 +1244,8 @@ class _Store:
             f.close()
 
     def close(self, final: dict) -> pathlib.Path:
-        """Finish the file, write ``final`` attributes, delete the journal, rename atomically."""
+        """Finish the file, write ``final`` attributes, delete the journal, rename atomically;
+        return the final name (another one if a file appeared at it without ``overwrite``)."""
         part = self.part_path
         try:
             self._finish()
@@ -1028,10 +1257,9 @@ class _Store:
                     g.attrs[k] = v
             _fsync(part)
             _delete_journal(part)  # the .part is whole: recover would take it as it is
-            os.replace(part, self.path)
+            return _publish(part, self.path, self.overwrite)
         except OSError as exc:
             raise self._failed("closing", exc) from None
-        return self.path
 
     def discard(self) -> None:
         """Close and delete the ``.part`` and its journal (a writer that could not start)."""
@@ -1104,8 +1332,10 @@ class FlightWriter(_WriterContext):
     Parameters
     ----------
     path : str or os.PathLike
-        Final file name (conventionally ``*.h5``). Its parent directories are created. An
-        existing file of that name is replaced at :meth:`close`.
+        Final file name (conventionally ``*.h5``). Its parent directories are created. A file
+        of that name is replaced at :meth:`close` only with ``overwrite``; otherwise the
+        flight is saved as ``FILE-2.h5`` (the first free number) and :meth:`close` returns
+        that name.
     meta : dict
         Root attributes: ``jsbsim_version``, ``aircraft``, ``sim_rate_hz``, ``imu_rate_hz``,
         ``pilot_rate_hz``, ``scenario_name``, ``scenario_toml`` (full text), ``seed`` (int), and
@@ -1119,13 +1349,17 @@ class FlightWriter(_WriterContext):
         ``method`` and ``pairing`` (str) of the IMU synthesis, stored on ``/imu``.
     pilot_source : str
         Where the controls came from (e.g. "autopilot", "joystick"), stored on ``/pilot``.
+    overwrite : bool
+        Replace a file named ``path`` at :meth:`close` (default False: never replace one).
 
     Raises
     ------
     ValueError
         A key of the dicts is missing, unknown or of the wrong type.
     FlightFileError
-        The ``.part`` already exists (an unrecovered killed run) or cannot be created.
+        Another writer is writing to ``path`` (it holds ``path.lock``), the ``.part`` already
+        exists (an unrecovered killed run), ``path`` is a directory, or the file cannot be
+        created.
 
     Notes
     -----
@@ -1140,22 +1374,31 @@ class FlightWriter(_WriterContext):
     journal segments then redundant; :meth:`close` writes the last partial chunks, deletes
     the journal and renames the ``.part``. Nothing is fsync'ed before :meth:`close`, so a
     power loss is not covered. :func:`recover` makes a finished file of a killed run's
-    ``.part`` and journal. Not thread-safe.
+    ``.part`` and journal. The writer holds the lock ``path.lock`` (:class:`_WriteLock`)
+    from its start to :meth:`close` or :meth:`abort`. Not thread-safe.
     """
 
-    def __init__(self, path, meta: dict, initial: dict, seeds: dict, imu_attrs: dict, pilot_source: str):
+    def __init__(self, path, meta: dict, initial: dict, seeds: dict, imu_attrs: dict, pilot_source: str,
+                 *, overwrite: bool = False):
         self.path = pathlib.Path(path)
         self.part_path = _part_path(self.path)
         self._closed = True
         self._store: _Store | None = None
         self._journal: _JournalWriter | None = None
+        self._lock: _WriteLock | None = None
         header = _check_header(meta, initial, seeds, imu_attrs, pilot_source)
         run_id = os.urandom(16)
-        self._store = _Store(self.path, header, run_id)
+        self._lock = _WriteLock(self.path)
+        try:
+            self._store = _Store(self.path, header, run_id, overwrite)
+        except FlightFileError:
+            self._lock.release()
+            raise
         try:
             self._journal = _JournalWriter(self.part_path, run_id)
         except FlightFileError:
             self._store.discard()
+            self._lock.release()
             raise
         self._closed = False
 
@@ -1252,14 +1495,19 @@ class FlightWriter(_WriterContext):
         Returns
         -------
         pathlib.Path
-            The final path. The rename is atomic: the final name never names a half file.
+            The final path: ``path``, or ``FILE-N.h5`` if a file appeared at ``path`` while
+            flying and ``overwrite`` was not given. The rename is atomic: the final name never
+            names a half file.
         """
         self._check_open()
         store = self._store
         final = _final_attrs(end_reason, end_detail, duration_s, store.count("truth"), store.last_truth_time)
         self._closed = True
         self._journal.close()
-        return store.close(final)
+        try:
+            return store.close(final)
+        finally:
+            self._lock.release()
 
     def abort(self) -> None:
         """Close the file without finishing it: the ``.part`` stays, readable by :func:`recover`."""
@@ -1268,8 +1516,12 @@ class FlightWriter(_WriterContext):
         self._closed = True
         if self._journal is not None:
             self._journal.close()
-        if self._store is not None:
-            self._store.abort(keep_journal=self._journal is None)
+        try:
+            if self._store is not None:
+                self._store.abort(keep_journal=self._journal is None)
+        finally:
+            if self._lock is not None:
+                self._lock.release()
 
     def __del__(self):
         try:
@@ -1314,7 +1566,8 @@ def _child_entry(fd: int) -> None:
     _child_main(conn, *args)
 
 
-def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_id_hex) -> None:
+def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_id_hex, overwrite=False,
+                lock_fd=-1) -> None:
     """Body of the background writer process: own the ``.part``, follow the parent's journal.
 
     The rows and events come through the journal, which the parent writes; the pipe only
@@ -1323,14 +1576,23 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_i
     ``("error", message)`` once when something fails. On EOF (the parent died or hung up
     without close), takes the journal's remaining whole records, writes them to the
     ``.part``, closes it so that it stays readable, and exits.
+
+    SIGINT and SIGTERM are ignored: Ctrl-C, ``timeout``, systemd, Slurm and ``docker stop``
+    signal the whole process group, and the parent decides when the flight ends (it closes
+    the file, or dies and so hangs up). ``lock_fd`` is the parent's :class:`_WriteLock`,
+    shared: the lock lasts while this process lives, and is released when it exits.
     """
-    # Ctrl-C reaches the whole process group; the parent decides when the flight ends.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    lock = _WriteLock(pathlib.Path(path), fd=lock_fd) if lock_fd >= 0 else None
     try:
-        store = _Store(path, _check_header(meta, initial, seeds, imu_attrs, pilot_source), bytes.fromhex(run_id_hex))
+        store = _Store(path, _check_header(meta, initial, seeds, imu_attrs, pilot_source), bytes.fromhex(run_id_hex),
+                       overwrite)
     except Exception as exc:
         conn.send(("error", _one_line(exc)))
         conn.close()
+        if lock is not None:
+            lock.release()
         return
     conn.send(("ok", None))
     reader = _JournalReader(store.part_path, bytes.fromhex(run_id_hex), store)
@@ -1407,6 +1669,8 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_i
             conn.close()
         except Exception:
             pass
+        if lock is not None:
+            lock.release()
 
 
 class BackgroundFlightWriter(_WriterContext):
@@ -1434,8 +1698,10 @@ class BackgroundFlightWriter(_WriterContext):
     this module: unlike multiprocessing's "spawn" and "forkserver" it never re-imports the
     caller's ``__main__`` (which re-runs a script without an ``if __name__ == "__main__"``
     guard), and unlike "fork" it is safe with the threads of jsbsim, pygame and rerun.
-    It ignores SIGINT (Ctrl-C reaches the whole process group; the caller decides when the
-    flight ends). If the calling process dies without :meth:`close` (even by SIGKILL), the
+    It ignores SIGINT and SIGTERM (Ctrl-C, ``timeout``, systemd and ``docker stop`` signal the
+    whole process group; the caller decides when the flight ends). It shares the caller's
+    lock ``path.lock``, which so lasts until both have finished with the file. If the calling
+    process dies without :meth:`close` (even by SIGKILL), the
     child takes what the journal holds, writes it to the ``.part``, closes it (readable by
     :func:`recover`) and exits. An error in the child is raised as :class:`FlightFileError`
     at the next call, or at :meth:`close`. The child lags the journal by up to
@@ -1443,7 +1709,7 @@ class BackgroundFlightWriter(_WriterContext):
     """
 
     def __init__(self, path, meta: dict, initial: dict, seeds: dict, imu_attrs: dict, pilot_source: str,
-                 *, start_timeout_s: float = 60.0):
+                 *, start_timeout_s: float = 60.0, overwrite: bool = False):
         global _atexit_registered
         from multiprocessing.connection import Connection
 
@@ -1454,17 +1720,23 @@ class BackgroundFlightWriter(_WriterContext):
         self._closed = False
         self._error: str | None = None
         self._journal: _JournalWriter | None = None
+        self._lock: _WriteLock | None = None
         run_id = os.urandom(16)
+        self._lock = _WriteLock(self.path)
         ours, theirs = socket.socketpair()
         root = str(pathlib.Path(__file__).resolve().parents[1])
         fd = theirs.fileno()
-        code = (f"import sys; sys.path.insert(0, {root!r}); "
+        # the signals are ignored first thing, before the imports: a group's SIGTERM may come at once
+        code = (f"import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                f"signal.signal(signal.SIGTERM, signal.SIG_IGN); import sys; sys.path.insert(0, {root!r}); "
                 f"from app.flightfile import _child_entry; _child_entry({fd})")
+        fds = (fd,) if self._lock.fd < 0 else (fd, self._lock.fd)
         try:
-            self._proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=(fd,), stdin=subprocess.DEVNULL)
+            self._proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=fds, stdin=subprocess.DEVNULL)
         except OSError as exc:
             ours.close()
             theirs.close()
+            self._lock.release()
             raise FlightFileError(f"{self.part_path}: cannot start the background writer ({_h5err(exc)}); use FlightWriter instead") from None
         theirs.close()
         self._conn = Connection(ours.detach())
@@ -1478,7 +1750,7 @@ class BackgroundFlightWriter(_WriterContext):
         _live_writers.add(self)
         try:
             self._send((str(self.path), dict(meta), dict(initial), dict(seeds), dict(imu_attrs), pilot_source,
-                        run_id.hex()))
+                        run_id.hex(), bool(overwrite), self._lock.fd))
             self._await("starting", timeout=start_timeout_s)
             self._journal = _JournalWriter(self.part_path, run_id)
         except FlightFileError:
@@ -1557,7 +1829,8 @@ class BackgroundFlightWriter(_WriterContext):
             raise self._died() from None
 
     def _hang_up(self, timeout: float) -> None:
-        """Close our end of the pipe (the child then closes the ``.part``) and reap the child."""
+        """Close our end of the pipe (the child then closes the ``.part``), reap the child, then
+        release the lock (the child has let go of it by then)."""
         _live_writers.discard(self)
         if self._journal is not None:
             self._journal.close()
@@ -1568,12 +1841,10 @@ class BackgroundFlightWriter(_WriterContext):
         try:
             self._proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+            self._proc.kill()  # it ignores SIGTERM; the journal keeps what it had not written
+            self._proc.wait()
+        if self._lock is not None:
+            self._lock.release()
 
     # -- API ----------------------------------------------------------------------------------
     def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None) -> None:
@@ -1687,6 +1958,7 @@ def _open_h5(p: pathlib.Path, *, swmr: bool = False) -> h5py.File:
         raise FlightFileError(f"{p}: no such flight file; check the path{hint}")
     if p.is_dir():
         raise FlightFileError(f"{p}: is a directory, not a flight file; pass the .h5 file")
+    _check_size(p)
     try:
         return h5py.File(p, "r", swmr=swmr) if swmr else h5py.File(p, "r")
     except OSError as exc:
@@ -1849,6 +2121,7 @@ def open_flight(path) -> Flight:
     """
     p = pathlib.Path(path)
     if p.name.endswith(".part") and p.exists() and not p.is_dir():
+        _check_not_written(p, "wait for the run to end, then open the file it saves")
         raise FlightFileError(f"{p}: is an unfinished flight file (.part) left by a run that did not close; " + _RECOVER_HINT.format(p=p))
     f = _open_h5(p)
     try:
@@ -2189,18 +2462,23 @@ def recover(part_path, out_path=None) -> pathlib.Path:
     Raises
     ------
     FlightFileError
-        Missing or unreadable input, not a flight file, no truth samples to recover, or the
+        Missing, truncated or unreadable input, a ``.part`` whose writer is still running
+        (it holds ``FILE.h5.lock``), not a flight file, no truth samples to recover, or the
         output exists.
     """
     src_path = pathlib.Path(part_path)
     if not src_path.exists():
         raise FlightFileError(f"{src_path}: no such file; pass the .part file left by the killed run")
+    _check_not_written(src_path, "wait for the run to end (it saves the file itself), or stop it first",
+                       remove_stale=True)
     if out_path is None:
         if not src_path.name.endswith(".part"):
             raise FlightFileError(f"{src_path}: has no .part suffix, so there is no default output name; pass an output path (-o OUT)")
         out = src_path.with_name(src_path.name[: -len(".part")])
     else:
         out = pathlib.Path(out_path)
+    if out.is_dir():
+        raise FlightFileError(f"{out}: is a directory; pass an output file name (-o OUT.h5)")
     if out.exists():
         raise FlightFileError(f"{out}: already exists; recover never overwrites, pass another output path (-o OUT) or move it away")
     tmp = out.with_name(out.name + ".tmp")

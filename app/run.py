@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import datetime as _dt
 import gc
@@ -83,8 +84,51 @@ class FlightFileSink:
         self.path = self.writer.close(reason, detail, duration_s)
 
 
+class RecentRate:
+    """The rate of recent progress, for an ETA that a slow start does not spoil.
+
+    ``add(wall_s, done)`` records the work done (s of flight) at a wall-clock time; the rate is
+    taken over the last ``window_s`` of wall time (at least, when there is that much), so the
+    first block (numba compiling, the aircraft trimming, the writer starting) and any pace
+    change fade out of it. No rate, so no ETA, until the points span ``min_span_s`` of wall time.
+    Pure: the caller supplies the clock.
+    """
+
+    def __init__(self, window_s: float = 20.0, min_span_s: float = 2.0):
+        self.window_s = float(window_s)
+        self.min_span_s = float(min_span_s)
+        self._points: collections.deque[tuple[float, float]] = collections.deque()
+
+    def add(self, wall_s: float, done: float) -> None:
+        pts = self._points
+        pts.append((float(wall_s), float(done)))
+        # drop the oldest while the next one still starts a full window
+        while len(pts) > 2 and pts[1][0] <= wall_s - self.window_s:
+            pts.popleft()
+
+    def rate(self) -> float | None:
+        """Work per wall-clock second over the window, or None while there is too little data."""
+        if len(self._points) < 2:
+            return None
+        (w0, d0), (w1, d1) = self._points[0], self._points[-1]
+        if w1 - w0 < self.min_span_s or d1 <= d0:
+            return None
+        return (d1 - d0) / (w1 - w0)
+
+    def eta_s(self, total: float) -> float | None:
+        """Wall-clock seconds left to reach ``total``, or None (not enough data yet)."""
+        r = self.rate()
+        if r is None:
+            return None
+        return max(0.0, total - self._points[-1][1]) / r
+
+
+def _eta_text(eta_s: float | None) -> str:
+    return "ETA     ? s" if eta_s is None else f"ETA {eta_s:6.0f} s"
+
+
 class Progress:
-    """Progress line on stderr: sim time, real-time factor, ETA."""
+    """Progress line on stderr: sim time, real-time factor, ETA (from recent progress)."""
 
     def __init__(self, total_s: float | None, stream=None, enabled: bool = True):
         self.total_s = total_s
@@ -94,35 +138,42 @@ class Progress:
         self.t0 = time.perf_counter()
         self._last = 0.0
         self._last_pct = -10
+        self.recent = RecentRate()
 
     def __call__(self, loop: FlightLoop) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
+        sim = loop.time_s
+        self.recent.add(now, sim)
         if self.tty and now - self._last < 0.25:
             return
         self._last = now
         wall = now - self.t0
-        sim = loop.time_s
         rtf = sim / wall if wall > 0 else 0.0
         if self.total_s:
             frac = min(1.0, sim / self.total_s)
-            eta = (self.total_s - sim) / rtf if rtf > 0 else float("inf")
             bar = "#" * int(30 * frac)
-            line = f"[{bar:<30}] {frac * 100:5.1f}%  sim {sim:8.1f}/{self.total_s:.0f} s  {rtf:6.1f}x real time  ETA {eta:6.0f} s"
+            line = (f"[{bar:<30}] {frac * 100:5.1f}%  sim {sim:8.1f}/{self.total_s:.0f} s  {rtf:6.1f}x real time  "
+                    f"{_eta_text(self.recent.eta_s(self.total_s))}")
             pct = int(frac * 100)
             if not self.tty and pct < self._last_pct + 10:
                 return
             self._last_pct = pct
         else:
             line = f"sim {sim:8.1f} s  {rtf:6.1f}x real time"
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
-        self.stream.flush()
+        self._write(("\r" + line) if self.tty else (line + "\n"))
+
+    def _write(self, text: str) -> None:
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except OSError:  # stderr closed (a pipe whose reader left): the flight goes on, silently
+            self.enabled = False
 
     def done(self) -> None:
         if self.enabled and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\n")
 
 
 class ProgressBar:
@@ -137,11 +188,13 @@ class ProgressBar:
         self._last = 0.0
         self._last_pct = -10
         self._shown = False
+        self.recent = RecentRate()
 
     def update(self, done_s: float, total_s: float) -> None:
         if not self.enabled or total_s <= 0:
             return
         now = time.perf_counter()
+        self.recent.add(now, done_s)
         frac = min(1.0, done_s / total_s)
         pct = int(frac * 100)
         if self.tty and now - self._last < 0.25 and frac < 1.0:
@@ -151,17 +204,16 @@ class ProgressBar:
         self._last, self._last_pct = now, pct
         wall = now - self.t0
         rate = done_s / wall if wall > 0 else 0.0
-        eta = (total_s - done_s) / rate if rate > 0 else float("inf")
         line = (f"{self.what} [{'#' * int(30 * frac):<30}] {frac * 100:5.1f}%  flight {done_s:8.0f}/{total_s:.0f} s  "
-                f"{rate:8.0f}x real time  ETA {eta:5.0f} s").lstrip()
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
-        self.stream.flush()
+                f"{rate:8.0f}x real time  {_eta_text(self.recent.eta_s(total_s))}").lstrip()
+        self._write(("\r" + line) if self.tty else (line + "\n"))
         self._shown = True
+
+    _write = Progress._write
 
     def done(self) -> None:
         if self.enabled and self.tty and self._shown:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\n")
 
 
 def flight_header(scenario, seeds: dict[str, int]) -> dict:
@@ -184,13 +236,17 @@ def flight_header(scenario, seeds: dict[str, int]) -> dict:
             "imu_attrs": {"method": ImuSynthesizer.method, "pairing": ImuSynthesizer.pairing}}
 
 
-def fly_scenario(scenario, output: Path, *, progress: bool = True, background_writer: bool = True, block_steps: int | None = None):
+def fly_scenario(scenario, output: Path, *, progress: bool = True, background_writer: bool = True, block_steps: int | None = None,
+                 overwrite: bool = False):
     """Fly a scenario headless and save its flight file.
+
+    ``overwrite``: replace a file at ``output`` when the flight ends; without it a file found
+    there then (one that appeared while flying) is kept and the flight saved as ``NAME-2.h5``.
 
     Returns
     -------
     path : Path
-        The finished flight file.
+        The finished flight file (``output``, or the other name above).
     end : (reason, detail)
     stats : dict
         ``wall_s``, ``sim_s``, ``steps``.
@@ -202,7 +258,7 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
     aircraft.initialize(scenario.initial, trim=scenario.trim, freeze_fuel=scenario.freeze_fuel)
     source = make_source(scenario, seeds)
     Writer = BackgroundFlightWriter if background_writer else FlightWriter
-    writer = Writer(output, **flight_header(scenario, seeds), pilot_source=getattr(source, "name", "pilot"))
+    writer = Writer(output, **flight_header(scenario, seeds), pilot_source=getattr(source, "name", "pilot"), overwrite=overwrite)
     sink = FlightFileSink(writer)
     loop = FlightLoop(
         aircraft,
@@ -213,6 +269,8 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
         sinks=[sink],
         block_steps=block_steps,
     )
+    if "duration_s" in scenario.overrides:
+        loop.duration_from = f"--duration {scenario.duration_s:g}"
     loop.mark("start", f"{scenario.name}: {scenario.aircraft}, {scenario.duration_s:.0f} s")
     bar = Progress(scenario.duration_s, enabled=progress)
 

@@ -171,3 +171,122 @@ def test_sigkill_mid_flight_is_recovered(tmp_path, group):
         n = f["truth/time_s"].shape[0]
         assert f["imu/dv_b"].shape[0] == n - 1
         assert np.all(np.diff(f["truth/time_s"][()]) > 0)
+
+
+# --------------------------------------------------------------------------- issue 9: bad input
+
+
+def _main(capsys, *args):
+    """``flightnav ARGS`` in this process: (exit status, stdout, stderr)."""
+    from app import cli
+
+    try:
+        code = cli.main([str(a) for a in args])
+    except SystemExit as e:  # argparse errors
+        code = e.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_an_unknown_option_points_to_the_subcommands_help(capsys):
+    code, _, err = _main(capsys, "replay", "x.h5", "--foo")
+    assert code == 2 and "--foo" in err and "see 'flightnav replay --help'" in err, err
+    code, _, err = _main(capsys, "info", "x.h5", "extra")
+    assert code == 2 and "see 'flightnav info --help'" in err, err
+    code, _, err = _main(capsys, "--foo")
+    assert code == 2 and "see 'flightnav --help'" in err, err
+
+
+def test_seeds_are_int64(capsys, tmp_path):
+    from app.cli import build_parser
+
+    assert build_parser().parse_args(["run", "level", "--seed", str(2**63 - 1)]).seed == 2**63 - 1
+    for command in (["run", "level"], ["fly"], ["replay", "x.h5"]):
+        code, _, err = _main(capsys, *command, "--seed", 2**63)
+        assert code == 2 and "--seed" in err and "2**63 - 1" in err and "\n" not in err.strip(), err
+    bad = tmp_path / "big-seed.toml"
+    bad.write_text(f"seed = {2**64}\n" + (ROOT / "assets/scenarios/level.toml").read_text().replace("seed = ", "# seed = "))
+    err = one_line_error(run("run", bad, "-o", tmp_path / "x.h5"))
+    assert "seed" in err and str(2**63 - 1) in err
+    assert not list(tmp_path.glob("*.h5*"))
+
+
+def test_files_that_are_not_utf8_are_one_line(tmp_path, flights):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    for args in (["run", bad, "-o", tmp_path / "x.h5"], ["replay", flights[0], "--imu", bad, "--quiet"]):
+        err = one_line_error(run(*args))
+        assert str(bad) in err and "UTF-8" in err, err
+    from flightmodel.inputs import ControlsError, load_controls
+
+    with pytest.raises(ControlsError, match="must be UTF-8") as e:
+        load_controls(bad)
+    assert str(bad) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_summary_and_report_paths_are_checked_before_replaying(capsys, tmp_path, flights):
+    plain = tmp_path / "plain"
+    plain.write_text("a file, not a folder\n")
+    (tmp_path / "dir.json").mkdir()
+    cases = [("--summary", "/proc/flightnav-x.json"), ("--summary", plain / "s.json"), ("--summary", tmp_path / "dir.json"),
+             ("--report", "/proc/flightnav-report"), ("--report", plain / "report"), ("--report", plain)]
+    for flag, path in cases:
+        code, out, err = _main(capsys, "replay", flights[0], "--quiet", flag, path)
+        assert code == 2 and flag in err and "\n" not in err.strip() and "Traceback" not in err, (flag, path, err)
+        assert "replayed" not in out, (flag, path)  # refused before the replay ran
+    assert plain.read_text() == "a file, not a folder\n"
+
+
+def test_a_closed_stdout_ends_quietly(flights):
+    proc = subprocess.Popen(FLIGHTNAV + ["info", str(flights[0])], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader goes away before anything is written (`| head -0`)
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 1, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def test_the_end_line_says_where_the_duration_came_from(tmp_path):
+    p = run("run", "level", "--duration", "2", "-o", tmp_path / "a.h5", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "flew 2 s (--duration 2)" in p.stdout and "scenario's" not in p.stdout, p.stdout
+    short = tmp_path / "short.toml"
+    short.write_text((ROOT / "assets/scenarios/level.toml").read_text().replace("duration_s = 600.0", "duration_s = 1.0"))
+    p = run("run", short, "-o", tmp_path / "b.h5", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "flew the scenario's 1 s" in p.stdout, p.stdout
+
+
+def test_a_duration_shorter_than_one_sins_update_is_refused_before_flying(tmp_path):
+    err = one_line_error(run("run", "level", "--duration", "0.005", "-o", tmp_path / "a.h5"))
+    assert "--duration 0.005" in err and "SINS update" in err and "0.01" in err
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy")
+    p = subprocess.run(FLIGHTNAV + ["fly", "--no-window", "--no-viewer", "--input", "script:assets/scenarios/level.toml",
+                                    "--duration", "0.005", "-o", str(tmp_path / "b.h5")],
+                       capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    err = one_line_error(p)
+    assert "SINS update" in err
+    assert not list(tmp_path.glob("*.h5*"))  # (one update, 0.01 s, is allowed: tests/test_scenario.py)
+
+
+def test_eta_comes_from_recent_progress():
+    from app.run import RecentRate
+
+    r = RecentRate(window_s=20.0, min_span_s=2.0)
+    assert r.eta_s(1000.0) is None
+    r.add(50.0, 1.0)  # the first block took 50 s (compiling): not a rate
+    assert r.eta_s(1000.0) is None
+    for i in range(1, 11):  # then 100 s of flight per wall second
+        r.add(50.0 + 0.1 * i, 1.0 + 10.0 * i)
+    assert r.rate() is None  # 1 s of wall time is not enough to judge
+    for i in range(11, 31):
+        r.add(50.0 + 0.1 * i, 1.0 + 10.0 * i)
+    assert r.rate() == pytest.approx(100.0)
+    assert r.eta_s(1000.0) == pytest.approx((1000.0 - 301.0) / 100.0)
+    # the pace halves: after a window of it the ETA follows the new rate, not the average
+    wall, done = 53.0, 301.0
+    for _ in range(300):
+        wall, done = wall + 0.1, done + 5.0
+        r.add(wall, done)
+    assert r.rate() == pytest.approx(50.0)
+    assert r.eta_s(done + 500.0) == pytest.approx(10.0)
+    assert r.eta_s(done) == 0.0

@@ -164,6 +164,16 @@ def one_line_error(excinfo) -> str:
     return msg
 
 
+def _recover_ignoring_the_lock(part, out):
+    """``recover`` of a ``.part`` whose writer is alive, as if it had just been killed."""
+    check = ff._check_not_written
+    ff._check_not_written = lambda *a, **k: None
+    try:
+        return recover(part, out)
+    finally:
+        ff._check_not_written = check
+
+
 # --------------------------------------------------------------------------------------------
 # Writing and reading
 # --------------------------------------------------------------------------------------------
@@ -277,7 +287,10 @@ def test_background_writer_flush_wait_and_abort(tmp_path):
         assert f["events/time_s"].shape == (2,)
         assert ff._JOURNAL in f and "_tail" not in f
     assert journal_files(part)                  # the 300 rows (less than a chunk) are in the journal
-    live = recover(part, tmp_path / "live.h5")  # a reader can recover a .part whose writer is alive
+    with pytest.raises(FlightFileError) as e:   # its writer holds the lock
+        recover(part, tmp_path / "live.h5")
+    assert "still being written" in one_line_error(e) and not (tmp_path / "live.h5").exists()
+    live = _recover_ignoring_the_lock(part, tmp_path / "live.h5")  # what a kill now would leave
     assert info(live)["samples"] == 300 and len(open_flight(live).events) == 2
     w.abort()
     assert part.exists() and not (tmp_path / "f.h5").exists()
@@ -557,6 +570,37 @@ def test_sigkill_of_background_writer_parent_loses_nothing_sent(tmp_path):
     assert n == sent                           # everything sent was written, nothing more
 
 
+def test_background_child_survives_a_sigterm_to_its_process_group(tmp_path):
+    """What ``timeout``, systemd, Slurm and ``docker stop`` send: SIGTERM to every process of
+    the group. This caller has no handler and dies of it; the child must not die with it, but
+    take what the journal holds, close the ``.part`` cleanly and exit (it does not linger)."""
+    proc, child, sent = _run_until_ready(tmp_path, "background")
+    try:
+        assert child > 0
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait()
+        assert proc.returncode == -signal.SIGTERM
+        for line in proc.stdout:             # lines printed before the signal
+            if line.startswith("flushed"):
+                sent = int(line.split()[1])
+        deadline = time.monotonic() + 30
+        while _alive(child):
+            assert time.monotonic() < deadline, "writer child did not exit after its parent died"
+            time.sleep(0.05)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+        proc.stdout.close()
+    part = tmp_path / "f.h5.part"
+    with h5py.File(part, "r") as f:          # closed cleanly by the child: a plain reader opens it
+        assert "complete" not in f.attrs
+    assert not journal_files(part) and not (tmp_path / "f.h5.lock").exists()
+    assert _check_recovered(part, sent) == sent
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -700,7 +744,7 @@ def test_long_appends_are_split_into_records(tmp_path, monkeypatch, cls):
     part = tmp_path / "f.h5.part"
     recs = [r for r in journal_records(part) if r[2] == 0]
     assert [r[3] for r in recs] == list(range(0, n, 300)) and max(r[4] for r in recs) == 300
-    assert info(recover(part, tmp_path / "live.h5"))["samples"] == n
+    assert info(_recover_ignoring_the_lock(part, tmp_path / "live.h5"))["samples"] == n
     path = w.close("duration")
     with open_flight(path) as fl:
         for name, a in truth_rows(0, n).items():
@@ -768,6 +812,88 @@ def test_recover_reads_a_part_of_the_previous_layout(tmp_path, monkeypatch):
                 assert fl[f"{g}/{name}"].tobytes() == a.tobytes(), (g, name)
     with h5py.File(out, "r") as f:
         assert "_tail" not in f
+
+
+# --------------------------------------------------------------------------------------------
+# The writer's lock, the final rename, truncated files
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("cls", [FlightWriter, BackgroundFlightWriter])
+def test_the_writer_holds_a_lock_while_it_writes(tmp_path, cls):
+    path, part, lock = tmp_path / "f.h5", tmp_path / "f.h5.part", tmp_path / "f.h5.lock"
+    w = write_flight(path, 300, cls)
+    assert lock.exists()
+    for other in (FlightWriter, BackgroundFlightWriter):  # a second writer to the same path
+        with pytest.raises(FlightFileError) as e:
+            new_writer(path, other)
+        msg = one_line_error(e)
+        assert "a flight is still being written to it" in msg and f"process {os.getpid()}" in msg, msg
+        assert "earlier run" not in msg
+    with pytest.raises(FlightFileError) as e:
+        recover(part)
+    assert "a flight is still being written to it" in one_line_error(e)
+    with pytest.raises(FlightFileError) as e:
+        open_flight(part)
+    assert "still being written" in one_line_error(e)
+    assert not path.exists() and part.exists()
+    assert w.close("duration") == path
+    assert not lock.exists() and info(path)["samples"] == 300
+    new_writer(tmp_path / "g.h5", cls).abort()   # abort lets go of the lock too
+    assert not (tmp_path / "g.h5.lock").exists() and (tmp_path / "g.h5.part").exists()
+
+
+def test_a_killed_writer_holds_no_lock(tmp_path, monkeypatch):
+    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    path, part, lock = tmp_path / "f.h5", tmp_path / "f.h5.part", tmp_path / "f.h5.lock"
+    die_after(lambda: _five_blocks(path))
+    assert lock.exists()                     # the name stays; the kernel dropped the lock
+    with pytest.raises(FlightFileError) as e:
+        new_writer(path)
+    msg = one_line_error(e)
+    assert "earlier run" in msg and "flightnav recover" in msg and "still being written" not in msg
+    lock.write_text("")                      # as the killed run left it
+    assert _check_recovered(part, 1000) == 1000
+    assert not lock.exists()                 # recover removed the stale name
+
+
+@pytest.mark.parametrize("cls", [FlightWriter, BackgroundFlightWriter])
+def test_close_never_replaces_a_file_that_appeared_meanwhile(tmp_path, cls):
+    path, part = tmp_path / "f.h5", tmp_path / "f.h5.part"
+    w = write_flight(path, 300, cls)
+    path.write_text("precious")              # appears while the flight is written
+    (tmp_path / "f-2.h5").write_text("also precious")
+    saved = w.close("duration")
+    assert saved == tmp_path / "f-3.h5" and info(saved)["samples"] == 300
+    assert path.read_text() == "precious" and (tmp_path / "f-2.h5").read_text() == "also precious"
+    assert not part.exists() and not (tmp_path / "f.h5.lock").exists()
+    w = cls(path, META, INITIAL, SEEDS, IMU_ATTRS, "autopilot", overwrite=True)
+    w.append(**block(0))
+    assert w.close("duration") == path and info(path)["samples"] == 200  # replaced, as asked
+
+
+@pytest.mark.parametrize("cls", [FlightWriter, BackgroundFlightWriter])
+def test_writer_refuses_a_directory(tmp_path, cls):
+    (tmp_path / "f.h5").mkdir()
+    with pytest.raises(FlightFileError) as e:
+        new_writer(tmp_path / "f.h5", cls)
+    assert "is a directory" in one_line_error(e)
+    assert [p.name for p in tmp_path.iterdir()] == ["f.h5"]
+
+
+def test_recover_refuses_a_truncated_part_at_once(tmp_path):
+    """In a SWMR read HDF5 skips its end-of-file check and retries reads past the end for
+    ever (ignoring Ctrl-C): the size is checked against the superblock first."""
+    part = tmp_path / "f.h5.part"
+    die_after(lambda: _five_blocks(tmp_path / "f.h5"))  # what a SIGKILL leaves
+    data = part.read_bytes()
+    part.write_bytes(data[: len(data) // 2])
+    p = subprocess.run([sys.executable, "-m", "app.cli", "recover", str(part)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)  # a guard only: the refusal takes a fraction of a second
+    err = p.stderr.strip()
+    assert p.returncode == 2 and err and "\n" not in err and "Traceback" not in err, (p.returncode, p.stderr)
+    assert "truncated" in err and str(part) in err, err
+    assert not (tmp_path / "f.h5").exists() and not (tmp_path / "f.h5.tmp").exists()
 
 
 # --------------------------------------------------------------------------------------------
