@@ -253,6 +253,22 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
     """
     from .flightfile import BackgroundFlightWriter, FlightWriter
 
+    # a signal while setting up (before the loop can end cleanly) leaves no file behind
+    pending: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _fly(scenario, output, pending, progress=progress, background_writer=background_writer,
+                    block_steps=block_steps, overwrite=overwrite)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _fly(scenario, output: Path, pending: list[int], *, progress, background_writer, block_steps, overwrite):
+    from .flightfile import BackgroundFlightWriter, FlightWriter
+
+    if pending:
+        raise KeyboardInterrupt
     seeds = derive_seeds(scenario.seed)
     aircraft = Aircraft(scenario.aircraft, scenario.rates.sim_hz)
     aircraft.initialize(scenario.initial, trim=scenario.trim, freeze_fuel=scenario.freeze_fuel)
@@ -273,11 +289,14 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
         loop.duration_from = f"--duration {scenario.duration_s:g}"
     loop.mark("start", f"{scenario.name}: {scenario.aircraft}, {scenario.duration_s:.0f} s")
     bar = Progress(scenario.duration_s, enabled=progress)
+    if pending:  # signalled while the writer started: end at once, the file saved as for any signal
+        loop.stop("interrupted", f"signal {signal.Signals(pending[0]).name}")
 
     def on_signal(signum, frame):  # Ctrl-C / kill: end the flight cleanly, keep the file
         loop.stop("interrupted", f"signal {signal.Signals(signum).name}")
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
     # everything allocated so far (modules, JSBSim wrapper, numba dispatchers) lives for the
     # whole run: keep it out of the collector's full passes over a 5-hour flight
     gc.collect()
@@ -293,7 +312,5 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
         raise
     finally:
         gc.unfreeze()
-        for s, h in old.items():
-            signal.signal(s, h)
     wall = time.perf_counter() - t0
     return sink.path, end, {"wall_s": wall, "sim_s": loop.released_duration_s, "steps": loop.step}

@@ -8,7 +8,6 @@ steps, stopped by ``Aircraft.end_reason``), not the application's flight loop.
 from __future__ import annotations
 
 import math
-import time
 import numpy as np
 import pytest
 
@@ -502,17 +501,23 @@ def test_pilot_validation_and_ground_start():
     assert [k for _, k, _ in src.drain_events()] == ["pilot"]
 
 
-def test_virtual_pilot_call_cost():
-    src = VirtualPilot([parse_maneuver({"type": "wobble", "duration_s": 1000.0})], tremor=0.01)
-    src.reset(TRIM, fake_state())
+def test_virtual_pilot_wobble_calls():
+    """What the calls timed by bench/unit_costs.py compute (its cost, ~1 us per call against a
+    10 us target, is measured there): plain Controls inside the stick limits, the wobble
+    moving the stick both ways, the same again for the same seed."""
     states = [fake_state(0.04 * (k + 1), roll_rad=0.01 * math.sin(k), q=0.001 * k % 0.01) for k in range(500)]
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for s in states:
-            src.controls(s)
-        best = min(best, (time.perf_counter() - t0) / len(states))
-    assert best < 10e-6, f"{best * 1e6:.1f} us per call"  # ~1 us (compiled law)
+
+    def run():
+        src = VirtualPilot([parse_maneuver({"type": "wobble", "duration_s": 1000.0})], tremor=0.01,
+                           rng=np.random.default_rng(5))
+        src.reset(TRIM, fake_state())
+        return np.array([tuple(src.controls(s)) for s in states])
+
+    c = run()
+    assert c.shape == (500, 4) and np.all(np.isfinite(c))
+    assert np.all(np.abs(c[:, :3]) <= 1.0) and np.all((c[:, 3] >= 0.0) & (c[:, 3] <= 1.0))
+    assert c[:, 0].min() < -0.01 < 0.01 < c[:, 0].max()  # the wobble rolls both ways
+    assert np.array_equal(c, run())
 
 
 # ------------------------------------------------------------------------------------------

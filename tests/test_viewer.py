@@ -1,13 +1,15 @@
 """The Rerun viewer module (app/viewer.py): what lands in the .rrd, decimation, bounded tracks, spawn errors.
 
 The recordings are read back with ``rerun.chunk.RrdReader`` (rerun-sdk 0.41): a file holds a
-recording store and, separately, the blueprint store the viewer lays out from.
+recording store and, separately, the blueprint store the viewer lays out from. The order of an
+entity's chunks in the file is not fixed (a static series-style chunk may come before or after
+its first data chunk), so tests pick chunks by their columns (:func:`_chunks`), never by position.
+Costs (CPU per simulated second) are measured by ``bench/unit_costs.py``, not asserted here.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import defaultdict
 
 import numpy as np
@@ -38,9 +40,12 @@ def _read(path):
         e["cols"].update(rb.schema.names)
         if "sim_time" in rb.schema.names:
             e["t"].append(rb.column("sim_time").cast("int64").to_numpy() / 1e9)
-        e["data"].append(rb)
+        e["data"].append((chunk.is_static, rb))
     for e in ents.values():
         e["t"] = np.sort(np.concatenate(e["t"])) if e["t"] else np.zeros(0)
+        # Static chunks first, whatever order the file had: a test that took chunks by position
+        # would then fail every time instead of on some machines (see _chunks).
+        e["data"] = [rb for _, rb in sorted(e["data"], key=lambda c: not c[0])]
     views, containers = [], []
     for chunk in reader.stream(store=bps[0]):
         rb = chunk.to_record_batch()
@@ -51,17 +56,22 @@ def _read(path):
     return recs[0], bps[0], dict(ents), views, containers
 
 
+def _chunks(e, column):
+    """The record batches of entity ``e`` (from :func:`_read`) that hold ``column``."""
+    out = [rb for rb in e["data"] if column in rb.schema.names]
+    assert out, f"no chunk with {column}"
+    return out
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """A synthetic 2-minute flight (circle at 29 deg N), fed in 1 s blocks, read back."""
     path = tmp_path_factory.mktemp("viewer") / "flight.rrd"
     f = V.synthetic_flight(DURATION, RATE)
     v = V.Viewer(f["lat"][0], f["lon"][0], f["h"][0], rrd_path=path, recording_name="test flight")
-    c0 = time.process_time()
     V.feed(v, f)
     v.close()
-    cpu = time.process_time() - c0
-    return f, v, cpu, _read(path)
+    return f, v, _read(path)
 
 
 def _hz_ok(t, hz=50.0):
@@ -71,7 +81,7 @@ def _hz_ok(t, hz=50.0):
 
 
 def test_recording_and_blueprint_stores(recorded):
-    _, _, _, (rec, bp, _, views, containers) = recorded
+    _, _, (rec, bp, _, views, containers) = recorded
     assert rec.application_id == "flightnav" and bp.application_id == "flightnav"
     assert views.count("3D") == 2 and views.count("Map") == 1 and views.count("TextLog") == 1
     # 8 position + 6 velocity + 6 attitude + 6 sensor + 6 innovation plots + controls.
@@ -82,7 +92,7 @@ def test_recording_and_blueprint_stores(recorded):
 
 
 def test_entity_paths(recorded):
-    _, v, _, (_, _, ents, _, _) = recorded
+    _, v, (_, _, ents, _, _) = recorded
     expected = [
         "/world", "/world/start", "/world/aircraft", "/world/aircraft/body", "/world/aircraft/body/mesh",
         "/world/true/track/tail", "/world/true/track/l00", "/world/sins/track/tail", "/world/sins/track/l00",
@@ -103,7 +113,7 @@ def test_entity_paths(recorded):
     # Mesh: a static GLB asset under a static glTF->RFU transform; the pose is temporal.
     mesh = ents["/world/aircraft/body/mesh"]
     assert mesh["static"] and "Asset3D:blob" in mesh["cols"] and "Transform3D:mat3x3" in mesh["cols"]
-    blob = mesh["data"][0].column("Asset3D:blob").to_pylist()[0][0]
+    blob = _chunks(mesh, "Asset3D:blob")[0].column("Asset3D:blob").to_pylist()[0][0]
     assert bytes(blob[:4]) == b"glTF"
     assert "Transform3D:translation" in ents["/world/aircraft"]["cols"]
     assert "Transform3D:quaternion" in ents["/world/aircraft/body"]["cols"]
@@ -111,7 +121,7 @@ def test_entity_paths(recorded):
 
 
 def test_row_counts_follow_decimation(recorded):
-    f, _, _, (_, _, ents, _, _) = recorded
+    f, _, (_, _, ents, _, _) = recorded
     n50 = int(DURATION * 50)
     # Truth 200 Hz, errors at the 100 Hz SINS update rate, controls 200 Hz: all -> 50 Hz exactly.
     for p in ("/world/aircraft", "/world/aircraft/body", "/pilot/controls", "/errors/sins/position", "/errors/sins/velocity",
@@ -125,15 +135,16 @@ def test_row_counts_follow_decimation(recorded):
         assert ents[p]["rows"] == n_fix, p
     assert ents["/filter/innovation"]["rows"] == int(f["fix_valid"].sum()) < n_fix
     # Values: 4 columns of position errors (horizontal, E, N, U), 8 of their sigma bounds.
-    rb = ents["/errors/sins_bdii/position"]["data"][0]
+    rb = _chunks(ents["/errors/sins_bdii/position"], "Scalars:scalars")[0]
     row = np.asarray(rb.column("Scalars:scalars").to_pylist()[0])
     assert row.shape == (4,) and math.isclose(row[0], math.hypot(row[1], row[2]), rel_tol=1e-9)
-    srow = np.asarray(ents["/errors/sins_bdii/position/sigma3"]["data"][0].column("Scalars:scalars").to_pylist()[0])
+    rb = _chunks(ents["/errors/sins_bdii/position/sigma3"], "Scalars:scalars")[0]
+    srow = np.asarray(rb.column("Scalars:scalars").to_pylist()[0])
     assert srow.shape == (8,) and np.allclose(srow[0::2], -srow[1::2]) and np.all(srow[0::2] > 0)
 
 
 def test_time_ranges(recorded):
-    f, _, _, (_, _, ents, _, _) = recorded
+    f, _, (_, _, ents, _, _) = recorded
     t_end = f["t"][-1]
     for p, lo, hi in (("/world/aircraft", 0.0, t_end - 0.015), ("/errors/sins/position", 0.005, t_end - 0.01),
                       ("/pilot/controls", 0.0, t_end - 0.015), ("/sensors/gyro/true", 0.0, f["tf"][-1])):
@@ -150,12 +161,12 @@ def test_time_ranges(recorded):
 
 def test_tracks_reconstruct(recorded):
     """Latest-at union of the track entities at the end equals the whole 2 Hz true track."""
-    f, v, _, (_, _, ents, _, _) = recorded
+    f, v, (_, _, ents, _, _) = recorded
     parts = {}
     for p, e in ents.items():
         if p.startswith("/world/true/track/"):
             last = None
-            for rb in e["data"]:
+            for rb in _chunks(e, "LineStrips3D:strips"):
                 t = rb.column("sim_time").cast("int64").to_numpy()
                 strips = rb.column("LineStrips3D:strips").to_pylist()
                 for ti, s in zip(t, strips):
@@ -171,11 +182,11 @@ def test_tracks_reconstruct(recorded):
     assert np.allclose(got, want, atol=0.01)  # float32 in the file
 
 
-def test_cpu_per_simulated_second(recorded):
-    """Loose bound (the measured figure, ~5 ms per simulated second, is in docs/viewer.md)."""
-    _, v, cpu, _ = recorded
-    assert cpu / DURATION < 0.05  # < 5 % of a core at real time, a tenth of the live budget
-    # Fed as fast as possible: sends about once a wall-clock second, at the latest every 30 s of flight.
+def test_flushes_follow_simulated_time(recorded):
+    """Fed as fast as possible: sends about once a wall-clock second, at the latest every 30 s of
+    flight and never more than once per simulated second, however fast or slow the machine.
+    (Its CPU cost, ~5 ms per simulated second in docs/viewer.md, is measured by bench/unit_costs.py.)"""
+    _, v, _ = recorded
     assert DURATION / 30.0 <= v.stats.flushes <= DURATION
 
 
