@@ -152,11 +152,11 @@ def test_sigkill_mid_flight_is_recovered(tmp_path, group):
         os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     part = Path(str(out) + ".part")
-    deadline = time.monotonic() + 20
-    while group is False and time.monotonic() < deadline:  # the writer process drains and exits
-        r = subprocess.run(["pgrep", "-f", str(part)], capture_output=True)
-        if r.returncode != 0:
+    deadline = time.monotonic() + 120
+    while group is False:  # the writer process drains and exits (an event, waited for)
+        if subprocess.run(["pgrep", "-f", str(part)], capture_output=True).returncode != 0:
             break
+        assert time.monotonic() < deadline, "the writer process outlived its killed parent by 120 s"
         time.sleep(0.1)
     assert part.exists() and not out.exists()
     err = one_line_error(run("info", part))
