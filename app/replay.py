@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import multiprocessing
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -97,7 +98,11 @@ class ReplaySettings:
 
 @dataclass
 class _Stats:
-    """Streaming ``{rms, max, final}`` of one non-negative error series."""
+    """Streaming ``{rms, max, final}`` of one non-negative error series.
+
+    A series without samples has ``None`` for all three (``null`` in the summary JSON, which
+    holds no NaN or infinity).
+    """
 
     sumsq: float = 0.0
     count: int = 0
@@ -112,13 +117,18 @@ class _Stats:
             self.final = float(x[-1])
 
     def result(self) -> dict:
-        return {"rms": math.sqrt(self.sumsq / self.count) if self.count else float("nan"), "max": self.max, "final": self.final}
+        if not self.count:
+            return {"rms": None, "max": None, "final": None}
+        return {"rms": math.sqrt(self.sumsq / self.count), "max": self.max, "final": self.final}
 
 
 def _combine(stats: list[_Stats]) -> dict:
     """Monte Carlo combination: rms over all samples, max over all, final = RMS of the finals."""
     if len(stats) == 1:
         return stats[0].result()
+    stats = [s for s in stats if s.count]
+    if not stats:
+        return _Stats().result()
     n = sum(s.count for s in stats)
     finals = np.array([s.final for s in stats])
     return {"rms": math.sqrt(sum(s.sumsq for s in stats) / n), "max": max(s.max for s in stats),
@@ -207,28 +217,57 @@ class ReplayResult:
 
 def _scenario_sensors(flight) -> dict:
     """The ``[sensors]`` of the scenario the flight was flown with (defaults if unreadable)."""
+    return _scenario_choice(flight)[0]
+
+
+def _scenario_choice(flight) -> tuple[dict, dict, str | None]:
+    """The ``[sensors]`` of the scenario the flight was flown with, and where each came from.
+
+    Returns ``(choice, sources, problem)``: the preset or file per sensor, where each came from
+    (``"scenario"``, or ``"default"`` when the scenario names none) and, when the
+    ``scenario_toml`` attribute is missing or cannot be parsed, why (then every sensor is the
+    default of :data:`DEFAULT_SENSORS`).
+    """
+    import tomllib
+
     from .scenario import ScenarioError, parse_scenario
 
     text = flight.attrs.get("scenario_toml", "")
+    out = dict(DEFAULT_SENSORS)
+    if not isinstance(text, str) or not text.strip():
+        return out, dict.fromkeys(out, "default"), "it has no scenario_toml attribute"
     try:
         sc = parse_scenario(text, source=f"{flight.path} (scenario_toml)")
-    except ScenarioError:
-        return dict(DEFAULT_SENSORS)
-    out = dict(DEFAULT_SENSORS)
+    except ScenarioError as exc:
+        return out, dict.fromkeys(out, "default"), f"its scenario_toml cannot be read ({str(exc).splitlines()[0]})"
+    try:
+        named = tomllib.loads(text).get("sensors", {})
+    except tomllib.TOMLDecodeError:  # parse_scenario read it: cannot happen
+        named = {}
     out.update(sc.sensors)
-    return out
+    return out, {k: "scenario" if k in named else "default" for k in out}, None
 
 
-def _run_seeds(flight, master: int | None, runs: int) -> list[tuple[object, dict]]:
-    """(label, stream seeds) per run: run 0 the flight's own (or ``master``), run i ``base + i``."""
+def _run_seeds(flight, master: int | None, runs: int) -> tuple[list[tuple[object, dict]], list[str]]:
+    """(label, stream seeds) per run: run 0 the flight's own (or ``master``), run i ``base + i``.
+
+    Streams missing from the flight's ``/seeds`` are derived from its master seed (the root
+    attribute ``seed``) as ``flightnav run`` derives them (:func:`app.run.derive_seeds`); the
+    second value names them.
+    """
     from .run import SEED_STREAMS, derive_seeds
 
-    out = []
+    out, derived = [], []
     if master is None:
         seeds = {k: int(v) for k, v in flight.seeds.items()}
         missing = [s for s in SEED_STREAMS if s not in seeds]
         if missing:
-            raise ReplayError(f"{flight.path}: its /seeds lacks {', '.join(missing)}; pass --seed N to draw new sensor errors")
+            if "seed" not in flight.attrs:
+                raise ReplayError(f"{flight.path}: its /seeds lacks {', '.join(missing)} and it has no master seed "
+                                  "(root attribute seed) to derive them from; add one, or pass --seed N to draw new sensor errors")
+            base_seeds = derive_seeds(int(flight.attrs["seed"]))
+            seeds.update({s: base_seeds[s] for s in missing})
+            derived = missing
         out.append(("flight", seeds))
         base = int(flight.attrs.get("seed", 0))
     else:
@@ -236,7 +275,7 @@ def _run_seeds(flight, master: int | None, runs: int) -> list[tuple[object, dict
         base = int(master)
     for i in range(1, runs):
         out.append((base + i, derive_seeds(base + i)))
-    return out
+    return out, derived
 
 
 def _load_specs(choice: dict):
@@ -281,6 +320,11 @@ def outages_from_events(events) -> list[tuple[float, float]]:
     return out
 
 
+def _warn_stderr(msg: str) -> None:
+    sys.stderr.write(f"flightnav: warning: {msg}\n")
+    sys.stderr.flush()
+
+
 def _check_settings(settings: ReplaySettings) -> None:
     if settings.filter not in FILTERS:
         raise ReplayError(f"--filter {settings.filter}: allowed: {', '.join(FILTERS)}")
@@ -295,7 +339,7 @@ def _check_settings(settings: ReplaySettings) -> None:
             raise ReplayError(f"--outage {a:g}:{b:g}: use START:END in seconds of flight with 0 <= START < END")
 
 
-def replay(flight_path, settings: ReplaySettings, progress=None, executor=None) -> ReplayResult:
+def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, warn=_warn_stderr) -> ReplayResult:
     """Replay a flight file through the pure SINS and the SINS/BDII filter.
 
     Parameters
@@ -309,6 +353,11 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None) 
         Runs the Monte Carlo runs (default: a ``ProcessPoolExecutor`` of
         ``settings.workers`` processes when there are several runs; in this process
         otherwise). Any executor works: the per-run work is :func:`run_one`.
+    warn : callable or None
+        Called with each warning (one line) as it arises: the flight's scenario text cannot be
+        read (default sensors used), an ``--outage`` past the flight's end. Default: printed
+        to stderr as ``flightnav: warning: ...``; None: silent. Either way the summary lists
+        them under ``warnings``.
 
     Returns
     -------
@@ -327,12 +376,32 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None) 
         flight = open_flight(flight_path)
     except FlightFileError as exc:
         raise ReplayError(str(exc)) from None
+    warnings: list[str] = []
+
+    def note(msg: str) -> None:
+        warnings.append(msg)
+        if warn is not None:
+            warn(msg)
+
     with flight:
-        choice = _scenario_sensors(flight)
+        try:
+            imu_hz = float(flight.attrs["imu_rate_hz"])
+        except (KeyError, TypeError, ValueError):
+            imu_hz = float("nan")
+        if not (math.isfinite(imu_hz) and imu_hz > 0):
+            raise ReplayError(f"{flight.path}: its root attribute imu_rate_hz is {flight.attrs.get('imu_rate_hz', 'missing')!r}; "
+                              "set it to the rate of the truth and IMU rows in Hz (e.g. 200.0)")
+        choice, sources, problem = _scenario_choice(flight)
         for key in ("imu", "gnss", "baro", "initial_errors"):
             v = getattr(settings, key)
             if v is not None:
                 choice[key] = v
+                sources[key] = "--" + key.replace("_", "-")
+        defaulted = [k for k in choice if sources[k] == "default"]
+        if problem and defaulted:
+            note(f"{flight.path}: {problem}; using the default sensors "
+                 + ", ".join(f"{k} {choice[k]}" for k in defaulted)
+                 + " (name them with " + ", ".join("--" + k.replace("_", "-") for k in defaulted) + ")")
         if choice["imu"] == "off":
             raise ReplayError("--imu off: the navigation needs an IMU; name a preset (e.g. paper, ideal) or a TOML file")
         _, gnss_spec, baro_spec, _ = _load_specs(choice)  # validate once, here
@@ -341,7 +410,16 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None) 
                               "name a baro preset, or choose --vertical height-aid or free")
         if settings.filter == "sins-bdii" and gnss_spec is None:
             raise ReplayError("--gnss off with --filter sins-bdii: the filter needs the receiver; name a gnss preset or use --filter none")
-        seeds = _run_seeds(flight, settings.seed, settings.runs)
+        seeds, derived = _run_seeds(flight, settings.seed, settings.runs)
+        n_truth = flight.shape("truth/time_s")[0]
+        t_last = float(flight.read("truth/time_s", n_truth - 1, n_truth)[0]) if n_truth else 0.0
+        for a, b in settings.outages:  # the user's --outage (events cannot lie past the end)
+            if a >= t_last:
+                note(f"--outage {a:g}:{b:g} starts at or after the flight's end ({t_last:g} s): it removes no fix; "
+                     f"give a START below {t_last:g}")
+            elif b > t_last:
+                note(f"--outage {a:g}:{b:g} ends after the flight's end ({t_last:g} s): the outage lasts to the end "
+                     "and the filter is not seen to reconverge")
         from_events = False
         if not settings.outages:  # a live flight's G-key outages, so its replay reproduces it
             ev = outages_from_events(sorted(flight.events, key=lambda e: e[0]))
@@ -349,12 +427,20 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None) 
                 settings = dataclasses.replace(settings, outages=ev)
                 from_events = True
         meta = {"path": str(flight.path), "scenario": flight.attrs.get("scenario_name", ""),
-                "aircraft": flight.attrs.get("aircraft", ""), "imu_rate_hz": float(flight.attrs["imu_rate_hz"])}
+                "aircraft": flight.attrs.get("aircraft", ""), "imu_rate_hz": imu_hz,
+                "seed": flight.attrs.get("seed")}
+    if settings.seed is not None:
+        seed_text = int(settings.seed)
+    elif derived:
+        seed_text = f"flight's own seeds ({', '.join(derived)} derived from its master seed {int(meta['seed'])})"
+    else:
+        seed_text = "flight's own seeds"
     settings_out = {
         "flight": meta["path"], "scenario": meta["scenario"], "aircraft": meta["aircraft"],
         "imu": choice["imu"], "gnss": choice["gnss"], "baro": choice["baro"], "initial_errors": choice["initial_errors"],
+        "sensors_from": dict(sources),
         "filter": settings.filter,
-        "seed": "flight's own seeds" if settings.seed is None else int(settings.seed),
+        "seed": seed_text,
         "attitude": settings.attitude,
         "vertical_channel": settings.vertical,
         "baro_tau_s": settings.baro_tau_s if settings.vertical == "baro" else None,
@@ -387,7 +473,9 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None) 
             if own:
                 ex.shutdown(cancel_futures=True)
     results = [r for r in results if r is not None]
-    return _assemble(results, settings, settings_out, t_start)
+    out = _assemble(results, settings, settings_out, t_start)
+    out.summary["warnings"] = warnings
+    return out
 
 
 def run_one(flight_path, settings: ReplaySettings, choice: dict, seed: tuple, progress=None) -> RunResult:
@@ -455,6 +543,7 @@ def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) 
         dv = flight.read("imu/dv_b", i0, i1)
         # truth rows i0 .. i1 (increment j ends at truth row j + 1)
         tr = {k: flight.read(f"truth/{k}", i0, i1 + 1) for k in ("time_s", "lat_rad", "lon_rad", "h_m", "v_n", "q_nb")}
+        _check_block(flight.path, i0, {"imu/dtheta_b": dth, "imu/dv_b": dv, **{f"truth/{k}": v for k, v in tr.items()}}, imu_hz)
         dth_m, dv_m, terr = imu_err.apply(dth, dv)
         if prev_err is None:
             prev_err = (terr.gyro[:1], terr.acc[:1])
@@ -530,6 +619,43 @@ def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) 
     )
 
 
+#: Allowed relative deviation of the truth/time_s spacing from 1 / imu_rate_hz.
+RATE_TOLERANCE = 1e-3
+
+
+def _check_block(path, i0: int, arrays: dict, imu_hz: float) -> None:
+    """Refuse a block holding NaN or infinity, or truth times not spaced 1 / imu_rate_hz apart.
+
+    ``arrays`` maps dataset names to the rows read from row ``i0`` on. Costs one pass of
+    ``isfinite`` and one ``diff`` over the block (milliseconds per 2^18 rows); only a bad
+    block is searched for its first bad row.
+    """
+    bad = []
+    for name, a in arrays.items():
+        fin = np.isfinite(a)
+        if not fin.all():
+            rows = ~fin if fin.ndim == 1 else ~fin.all(axis=1)
+            r = int(np.argmax(rows))
+            v = a[r] if a.ndim == 1 else a[r][~fin[r]][0]
+            bad.append((r, name, "NaN" if np.isnan(v) else "infinite"))
+    if bad:
+        r, name, what = min(bad)
+        raise ReplayError(f"{path}: {name} row {i0 + r} is {what}; the file is damaged or was written with gaps: "
+                          "fly it again, or repair that row (every row of imu/* and truth/* must be finite)")
+    t = arrays["truth/time_s"]
+    if t.size > 1:
+        ts = 1.0 / imu_hz
+        dt = np.diff(t)
+        off = np.abs(dt - ts) > RATE_TOLERANCE * ts
+        if off.any():
+            r = int(np.argmax(off))
+            med = float(np.median(dt))
+            implied = f" (the rows' median spacing {med:g} s is {1.0 / med:g} Hz)" if med > 0 else ""
+            raise ReplayError(f"{path}: truth/time_s rows {i0 + r} and {i0 + r + 1} are {float(dt[r]):g} s apart, "
+                              f"not 1/imu_rate_hz = {ts:g} s{implied}; set the root attribute imu_rate_hz "
+                              "to the rate of the rows, or resample the file to a constant rate")
+
+
 def _add_stats(stats: dict, pos, vel, quat, pos_t, vel_t, quat_t) -> None:
     """Add a block's errors at every SINS update to the streaming statistics (compiled)."""
     from nav import kernels as K
@@ -552,8 +678,10 @@ def _nees_summary(runs: list[RunResult]) -> tuple[dict | None, dict | None]:
     avg = np.mean(nees, axis=0)
     lo, hi = metrics.nees_band(len(eps), 15)
     after = t >= CONVERGENCE_S if t.size and t[-1] > 2 * CONVERGENCE_S else np.ones(t.shape, bool)
-    summary = {"mean": float(np.mean(avg[after])), "fraction_in_95_band": metrics.fraction_in_band(avg[after], (lo, hi)),
-               "band": [float(lo), float(hi)], "dof": 15, "runs": len(eps), "after_s": float(t[after][0]) if after.any() else None}
+    some = bool(after.any())  # no epoch (a flight shorter than the first update): null, not NaN
+    summary = {"mean": float(np.mean(avg[after])) if some else None,
+               "fraction_in_95_band": metrics.fraction_in_band(avg[after], (lo, hi)) if some else None,
+               "band": [float(lo), float(hi)], "dof": 15, "runs": len(eps), "after_s": float(t[after][0]) if some else None}
     err = np.array([e["err"][:k] for e in eps])  # (runs, k, 15)
     sig = np.array([e["sigma"][:k] for e in eps])
     curves = {"t": t, "nees_avg": avg, "band": (lo, hi), "rms_err": np.sqrt(np.nanmean(err**2, axis=0)),
@@ -599,10 +727,32 @@ def write_summary(result: ReplayResult, path) -> Path:
     """Write the summary JSON (``--summary FILE.json``) atomically."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    try:  # strict JSON: no NaN or Infinity (a quantity without samples is null)
+        text = json.dumps(result.summary, indent=2, default=_json_default, allow_nan=False)
+    except ValueError:
+        raise ReplayError(f"--summary {p}: the summary holds a non-finite number at {_first_non_finite(result.summary)}; "
+                          "nothing was written: please report this as a flightnav bug") from None
     tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(result.summary, indent=2, default=_json_default) + "\n")
+    tmp.write_text(text + "\n")
     tmp.replace(p)
     return p
+
+
+def _first_non_finite(obj, where: str = "") -> str:
+    """Dotted key of the first NaN or infinity in a JSON-like object ("" if none)."""
+    if isinstance(obj, dict):
+        items = obj.items()
+    elif isinstance(obj, (list, tuple)):
+        items = enumerate(obj)
+    else:
+        if isinstance(obj, np.ndarray):
+            return where if not np.all(np.isfinite(obj)) else ""
+        return where if isinstance(obj, (float, np.floating)) and not math.isfinite(obj) else ""
+    for k, v in items:
+        hit = _first_non_finite(v, f"{where}.{k}" if where else str(k))
+        if hit:
+            return hit
+    return ""
 
 
 def _json_default(o):
@@ -614,19 +764,52 @@ def _json_default(o):
 
 
 def write_report(result: ReplayResult, out_dir, command: str) -> Path:
-    """Write the figures and ``report.md`` (``--report DIR``).
+    """Write the figures and ``report.md`` (``--report DIR``), built aside and moved in whole.
+
+    The report is written into a staging directory beside ``out_dir`` and then takes its place
+    (:func:`app.report.staged_report`): a killed or failed report leaves ``out_dir`` as it
+    was, and a new report replaces the previous one entirely (no stale figures). ``out_dir``
+    must be new, empty or hold only a previous flightnav report (:func:`check_report_dir`).
 
     Pure SINS: the paper's Fig. 4 and 5, height and attitude error. With the filter also:
     Fig. 6 and 7 (SINS/BDII with the filter's +-3 sigma), pure SINS against SINS/BDII,
     attitude error with 3 sigma, estimated against true sensor errors and the innovations
     (of run 0), and with several runs the Monte Carlo consistency figure.
     """
+    from . import report
+
+    target = Path(out_dir)
+    try:
+        with report.staged_report(target) as out:
+            _write_report(result, out, command)
+    except report.ReportDirError as exc:
+        raise ReplayError(f"--report {exc}") from None
+    except OSError as exc:
+        raise ReplayError(f"--report {target}: writing the report failed ({exc.strerror or exc}); "
+                          "nothing was changed there: free some space or choose another directory") from None
+    return target / report.REPORT_NAME
+
+
+def check_report_dir(out_dir) -> None:
+    """Raise :class:`ReplayError` (one line) unless ``--report out_dir`` can be written.
+
+    A report goes into a new or empty directory, or replaces a previous flightnav report that
+    is alone in its directory (:func:`app.report.check_report_dir`).
+    """
+    from . import report
+
+    try:
+        report.check_report_dir(out_dir)
+    except report.ReportDirError as exc:
+        raise ReplayError(f"--report {exc}") from None
+
+
+def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
     from nav import earth
     from nav import errorstate as E
 
     from . import report
 
-    out = Path(out_dir)
     r0 = result.runs[0]
     s = result.summary
     figs = report.nav_error_figures(out, [("SINS", r0.fig_t, r0.fig_sins)], lat_rad=result.lat_rad, h_m=result.h_m)
@@ -646,7 +829,7 @@ def write_report(result: ReplayResult, out_dir, command: str) -> Path:
             figs += report.plot_innovations(out, ep["t"][fix], ep["innovation"][fix], ep["innovation_sigma"][fix], ep["accepted"][fix])
         sb = s["sins_bdii"]
         table["SINS/BDII"] = {k: sb[k] for k in KEYS}
-        if sb.get("nees"):
+        if sb.get("nees") and sb["nees"]["mean"] is not None:
             n = sb["nees"]
             notes.append(f"SINS/BDII: average NEES {n['mean']:.2f} over the epochs after {n['after_s']:.0f} s "
                          f"(15 states, {n['runs']} run(s); {100 * n['fraction_in_95_band']:.0f}% of epochs inside the 95% band "
@@ -668,6 +851,8 @@ def write_report(result: ReplayResult, out_dir, command: str) -> Path:
                                             converged_after_s=CONVERGENCE_S if c["t"][-1] > 2 * CONVERGENCE_S else 0.0)
     if "bdii" in s:
         table["BDII receiver"] = {"horizontal_position_error_m": s["bdii"]["horizontal_position_error_m"]}
+    if s.get("warnings"):
+        notes.append("Warnings: " + "; ".join(s["warnings"]) + ".")
     title = "flightnav replay: SINS and SINS/BDII" if "sins_bdii" in s else "flightnav replay: pure SINS"
     return report.write_report(out, figs, table, result.settings_table, command, title=title, notes=" ".join(notes))
 
@@ -686,7 +871,7 @@ def format_line(result: ReplayResult) -> str:
     if "sins_bdii" in sm:
         sb = sm["sins_bdii"]
         line += " | " + part("SINS/BDII", sb)
-        if sb.get("nees"):
+        if sb.get("nees") and sb["nees"]["mean"] is not None:
             line += f"; NEES mean {sb['nees']['mean']:.1f} (15 states)"
         line += f"; {sb['rejected_updates']} fixes rejected"
     if "bdii" in sm:
@@ -694,4 +879,5 @@ def format_line(result: ReplayResult) -> str:
     return line
 
 
-__all__ = ["ReplaySettings", "ReplayResult", "ReplayError", "replay", "write_summary", "write_report", "format_line"]
+__all__ = ["ReplaySettings", "ReplayResult", "ReplayError", "replay", "write_summary", "write_report", "check_report_dir",
+           "format_line"]

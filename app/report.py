@@ -19,7 +19,10 @@ longer than ``max_points`` are drawn as their min/max envelope per time bucket (
 files small, drawing fast).
 
 :func:`write_report` writes ``report.md`` beside the figures: the summary table
-(:func:`nav.metrics.run_summary`), the settings, the command that reproduces it, and the images.
+(:func:`nav.metrics.run_summary`), the settings, the command that reproduces it, the images and,
+on its last line, the manifest of the files the report made (:func:`report_files`).
+:func:`staged_report` builds a report in a directory beside its target and moves it in whole,
+replacing a previous report (:func:`check_report_dir` says which directories qualify).
 
 Filter figures (issue 4): :func:`sins_bdii_figures` (paper Fig. 6 and 7 with the filter's
 +-3 sigma, pure SINS against SINS/BDII on log-magnitude axes, attitude error),
@@ -38,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import json
 import math
 import os
 from pathlib import Path
@@ -61,6 +65,10 @@ WIDTH_IN = 7.0
 MAX_POINTS = 4000
 #: Multiple of the 1-sigma drawn as the band.
 N_SIGMA = 3.0
+#: Innovations figure: accepted fixes drawn as dots up to this many, else per time bucket,
+#: in at most this many buckets (:func:`plot_innovations`).
+INNOVATION_DOTS = 1000
+INNOVATION_BUCKETS = 150
 
 _RC = {
     "font.size": 10,
@@ -406,6 +414,7 @@ def plot_position_error(
     dpi: int = DPI,
     max_points: int = MAX_POINTS,
     n_sigma: float = N_SIGMA,
+    legend_loc: str = "best",
 ) -> list[Path]:
     """Paper Fig. 4: (a) longitude error and (b) latitude error vs time.
 
@@ -425,6 +434,9 @@ def plot_position_error(
         "approx." when ``cos L`` varies by more than 1 % along the track given.
     name, title : str
         File stem and figure title.
+    legend_loc : str
+        Where the legend goes in panel (a) (a matplotlib ``loc``), or ``"figure"``: below the
+        panels, where it cannot cover dense data.
 
     Returns
     -------
@@ -446,6 +458,7 @@ def plot_position_error(
             "title": "Longitude error",
             "ylabel": "East error (m)",
             "secondary": (f"Longitude error (arcsec)\n({approx}at {where})", lambda x: x / m_per_as_lon, lambda x: x * m_per_as_lon),
+            "legend_loc": legend_loc,
         },
         {
             "title": "Latitude error",
@@ -466,15 +479,16 @@ def plot_velocity_error(
     dpi: int = DPI,
     max_points: int = MAX_POINTS,
     n_sigma: float = N_SIGMA,
+    legend_loc: str = "best",
 ) -> list[Path]:
     """Paper Fig. 5: (a) east and (b) north velocity error vs time.
 
     ``values`` (n, len(components)) in m/s (``NavError.dv_enu_m_s[:, :2]``; pass
     ``components=("East", "North", "Up")`` and all three columns for a third panel).
-    Returns ``[out_dir / f"{name}.png"]``.
+    ``legend_loc`` as in :func:`plot_position_error`. Returns ``[out_dir / f"{name}.png"]``.
     """
     series = _as_series(series)
-    panels = [{"title": f"{c} velocity error", "ylabel": f"$\\delta v_{{{c[0]}}}$ (m/s)"} for c in components]
+    panels = [{"title": f"{c} velocity error", "ylabel": f"$\\delta v_{{{c[0]}}}$ (m/s)", "legend_loc": legend_loc} for c in components]
     return [_panel_figure(series, panels, title=title, out_dir=out_dir, name=name, dpi=dpi, max_points=max_points, n_sigma=n_sigma)]
 
 
@@ -761,9 +775,9 @@ def sins_bdii_figures(
     sb_style = {"color": COLOR_SINS_BDII, "band_color": COLOR_BAND}
     paths = []
     paths += plot_position_error([Series(lb, tb, eb.d_enu_m[:, :2], fs.pos_enu_m[:, :2], st, sb_style)], out_dir, lat_rad=lat_rad, h_m=h_m,
-                                 name=f"{prefix}fig6_position_error", title=f"{lb} position error", **kw)
+                                 name=f"{prefix}fig6_position_error", title=f"{lb} position error", legend_loc="figure", **kw)
     paths += plot_velocity_error([Series(lb, tb, eb.dv_enu_m_s[:, :2], fs.vel_enu_m_s[:, :2], st, sb_style)], out_dir,
-                                 name=f"{prefix}fig7_velocity_error", title=f"{lb} velocity error", **kw)
+                                 name=f"{prefix}fig7_velocity_error", title=f"{lb} velocity error", legend_loc="figure", **kw)
 
     # attitude: phi (the filter's ATT states), both solutions
     comps = ("East tilt $\\phi_E$", "North tilt $\\phi_N$", "Azimuth $\\phi_U$")
@@ -871,7 +885,8 @@ def plot_sensor_errors(
         series = _as_series(series)
         panels = []
         for j, ax_name in enumerate(BODY_AXES):
-            spec = {"title": f"{sensor} {ax_name} error", "ylabel": f"{sensor} error ({unit})", "scale": scale}
+            spec = {"title": f"{sensor} {ax_name} error", "ylabel": f"{sensor} error ({unit})", "scale": scale,
+                    "legend_loc": "figure"}  # below the panels: inside one it would cover the data
             if true is not None and true_time_s is None and true.shape == est.shape:
                 spec["text"] = f"RMS(estimated − true) = {_fmt_q(_rms(est[:, j] - true[:, j]) / scale, unit)}"
                 spec["text_loc"] = "lower right"
@@ -893,8 +908,17 @@ def plot_innovations(
     dpi: int = DPI,
     max_points: int = MAX_POINTS,
     n_sigma: float = N_SIGMA,
+    max_dots: int = INNOVATION_DOTS,
+    buckets: int = INNOVATION_BUCKETS,
 ) -> list[Path]:
     """Position and velocity innovations with +-n_sigma of the innovation covariance.
+
+    Up to ``max_dots`` accepted fixes are drawn as dots. More (a long flight: 18,000 in five
+    hours at 1 Hz) are drawn per time bucket (at most ``buckets``, each of 40 fixes or more):
+    a light band from the smallest to the largest innovation, a dark band holding the central
+    95% (2.5th to 97.5th percentile) and the median, against the filter's predicted band (the
+    per-bucket maximum of ``n_sigma`` sigma). A consistent filter keeps the dark band inside
+    about two thirds of the ``n_sigma = 3`` band (1.96 sigma).
 
     Parameters
     ----------
@@ -908,9 +932,9 @@ def plot_innovations(
     innovation_sigma : (k, 6) array
         ``sqrt(diag(H P H' + R))``, same units: the shaded band is ``+- n_sigma`` times it.
     accepted : (k,) bool
-        The update passed the gate; rejected fixes are marked with red crosses (the axis
-        extends to show them up to 3 times the accepted range; beyond, triangles at its edge)
-        and counted in the title.
+        The update passed the gate; rejected fixes are marked one by one with red crosses
+        (the axis extends to show them up to 3 times the accepted range; beyond, triangles at
+        its edge), counted in the title and in the legend.
 
     Returns
     -------
@@ -933,6 +957,12 @@ def plot_innovations(
     t_unit, t_label = time_axis(float(t[-1] - t[0]))
     tu = t / t_unit
     comps = ("East", "North", "Up")
+    dense = int(ok.sum()) > max_dots
+    if dense:  # equal time buckets of about 40 fixes or more, at most ``buckets``
+        nb = max(1, min(int(buckets), int(ok.sum()) // 40))
+        edges = np.linspace(tu[0], tu[-1], nb + 1)
+        width_s = (t[-1] - t[0]) / nb
+        bucket_text = f"{width_s:.0f} s" if width_s < 120 else f"{width_s / 60:.0f} min"
     with matplotlib.rc_context(_RC):
         fig = Figure(figsize=(WIDTH_IN, 7.6), layout="constrained")
         axes = fig.subplots(3, 2, sharex=True)
@@ -943,14 +973,22 @@ def plot_innovations(
                 j = 3 * col + row
                 ax = axes[row, col]
                 y, s = nu[:, j], n_sigma * sg[:, j]
-                tb, sb = _envelope(tu, s, max_points, reduce="max")
-                ax.fill_between(tb, -sb, sb, color="C0", alpha=0.16, linewidth=0, zorder=1.0, gid="sigma_band", label=f"±{n_sigma:g}σ")
-                ax.plot(tb, sb, color="C0", lw=0.6, ls="--", zorder=1.5)
-                ax.plot(tb, -sb, color="C0", lw=0.6, ls="--", zorder=1.5)
                 ya, ta = y[ok], tu[ok]
-                if ya.size > max_points:
-                    te, ye = _envelope(ta, ya, max_points)
-                    ax.plot(te, ye, color="0.15", lw=0.4, zorder=2.0, label="accepted")
+                if dense:  # per-bucket statistics: a band a reader can read, not k dots
+                    tb, (sb,) = _bucket_stats(tu, s, edges, ("max",))
+                else:
+                    tb, sb = _envelope(tu, s, max_points, reduce="max")
+                ax.fill_between(tb, -sb, sb, color="C0", alpha=0.16, linewidth=0, zorder=1.0, gid="sigma_band",
+                                label=f"filter ±{n_sigma:g}σ (predicted)")
+                ax.plot(tb, sb, color="C0", lw=0.7, ls="--", zorder=2.6)
+                ax.plot(tb, -sb, color="C0", lw=0.7, ls="--", zorder=2.6)
+                if dense and ya.size:
+                    tc, (lo, p_lo, med, p_hi, hi) = _bucket_stats(ta, ya, edges, ("min", 2.5, 50.0, 97.5, "max"))
+                    ax.fill_between(tc, lo, hi, color="0.6", alpha=0.3, linewidth=0, zorder=2.0, gid="innovation_envelope",
+                                    label=f"accepted: min to max per {bucket_text}")
+                    ax.fill_between(tc, p_lo, p_hi, color="0.3", alpha=0.5, linewidth=0, zorder=2.1, gid="innovation_envelope",
+                                    label="accepted: central 95%")
+                    ax.plot(tc, med, color="k", lw=0.6, zorder=2.2, label="accepted: median")
                 elif ya.size:
                     ax.plot(ta, ya, ls="none", marker=".", ms=2.0, color="0.15", zorder=2.0, label="accepted")
                 lim = 1.15 * max(float(np.nanmax(s)) if np.isfinite(s).any() else 0.0,
@@ -962,13 +1000,13 @@ def plot_innovations(
                 if big.size:  # show rejected fixes up to 3 times the accepted range; beyond: at the edge
                     lim = max(lim, min(1.1 * float(big.max()), 3.0 * lim))
                 inside = np.abs(yr) <= lim
-                ax.plot(tr[inside], yr[inside], ls="none", marker="x", ms=4.0, mew=0.9, color="C3", zorder=3.0,
-                        label=f"rejected ({n_rej})")
+                ax.plot(tr[inside], yr[inside], ls="none", marker="x", ms=5.0, mew=1.4, color="C3", zorder=3.0,
+                        gid="rejected", label=f"rejected ({n_rej})")
                 for sign, mk in ((1.0, "^"), (-1.0, "v")):
                     out = ~inside & (np.sign(yr) == sign)
                     if out.any():
                         ax.plot(tr[out], np.full(out.sum(), sign * 0.97 * lim), ls="none", marker=mk, ms=4.5, color="C3",
-                                zorder=3.0, clip_on=False, label="rejected, off scale")
+                                zorder=3.0, clip_on=False, gid="rejected", label="rejected, off scale")
                 ax.set_ylim(-lim, lim)
                 ax.axhline(0.0, color="0.25", lw=0.6, zorder=0.5)
                 good = ok & np.isfinite(y) & np.isfinite(s)
@@ -984,11 +1022,34 @@ def plot_innovations(
                 if nm not in names:
                     handles.append(hd)
                     names.append(nm)
-        fig.legend(handles, names, loc="outside lower center", ncols=len(names), framealpha=0.85)
+        fig.legend(handles, names, loc="outside lower center", ncols=min(len(names), 3), framealpha=0.85)
         for ax in axes[-1]:
             ax.set_xlabel(t_label)
         axes[-1, 0].set_xlim(tu[0], tu[-1])
         return [_save(fig, out_dir, name, dpi)]
+
+
+def _bucket_stats(t, y, edges, stats):
+    """Statistics of ``y`` per time bucket ``[edges[i], edges[i+1])`` (the last one closed).
+
+    ``stats``: ``"min"``, ``"max"`` or a percentile (float). Returns the x of a step drawing
+    (each bucket's left and right edge) and one array per statistic, each value twice (NaN for
+    a bucket without finite values: a gap in the drawing).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    nb = len(edges) - 1
+    idx = np.searchsorted(t, edges, side="left")
+    idx[-1] = t.size
+    out = [np.full(nb, np.nan) for _ in stats]
+    for i in range(nb):
+        seg = y[idx[i]:idx[i + 1]]
+        seg = seg[np.isfinite(seg)]
+        if seg.size:
+            for a, st in zip(out, stats):
+                a[i] = seg.min() if st == "min" else seg.max() if st == "max" else np.percentile(seg, st)
+    # each bucket drawn flat across its width: 2 points per bucket
+    return np.column_stack([edges[:-1], edges[1:]]).ravel(), [np.repeat(a, 2) for a in out]
 
 
 def _split_unit(label: str):
@@ -1168,7 +1229,9 @@ def plot_monte_carlo(
 
 
 def format_number(v) -> str:
-    """How numbers appear in report.md: 4 significant digits (``f"{v:.4g}"``) for floats."""
+    """How numbers appear in report.md: 4 significant digits (``f"{v:.4g}"``) for floats; None: n/a."""
+    if v is None:
+        return "n/a"
     if isinstance(v, bool):
         return str(v).lower()
     if isinstance(v, (int, np.integer)):
@@ -1284,12 +1347,170 @@ def write_report(
     for k, v in _flatten(settings):
         lines.append(f"| {_cell(k)} | {_cell(v)} |")
     lines += ["", "## Figures", ""]
+    made = []
     for f in figures:
         caption, path = (f if isinstance(f, (tuple, list)) else (None, f))
         path = Path(path)
         caption = caption or _default_caption(path.stem)
         rel = Path(os.path.relpath(path.resolve(), out.resolve())).as_posix()
         lines += [f"![{caption}]({rel})", "", f"*{caption}*", ""]
-    path = out / "report.md"
+        made.append(rel)
+    # the manifest: what this report made (a later report into the directory replaces these)
+    lines += [f"{_MANIFEST_HEAD} {json.dumps({'files': [REPORT_NAME, *made]})} -->", ""]
+    path = out / REPORT_NAME
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
+
+
+# --------------------------------------------------------------------------------------------
+# Report directories: built aside, moved in whole
+# --------------------------------------------------------------------------------------------
+
+#: The markdown file of a report, and the start of its last line, the manifest (a comment
+#: ``<!-- flightnav-report {"files": [...]} -->`` naming every file the report made).
+REPORT_NAME = "report.md"
+_MANIFEST_HEAD = "<!-- flightnav-report"
+
+
+class ReportDirError(ValueError):
+    """A report cannot go into that directory; the message says why and what to do."""
+
+
+def report_files(out_dir) -> list[str] | None:
+    """The files a flightnav report made in ``out_dir`` (paths relative to it), or None.
+
+    ``[]`` for an empty or missing directory. A report is recognized by its ``report.md``:
+    the manifest line :func:`write_report` writes last, or (reports of older flightnav
+    versions) a title starting with "# flightnav" and the figures it links. None: the
+    directory holds something else.
+    """
+    out = Path(out_dir)
+    if not out.exists() or not any(out.iterdir()):
+        return []
+    md = out / REPORT_NAME
+    if not md.is_file():
+        return None
+    try:
+        text = md.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    for line in reversed(text.splitlines()):
+        if line.startswith(_MANIFEST_HEAD) and line.endswith("-->"):
+            try:
+                files = json.loads(line[len(_MANIFEST_HEAD):-3])["files"]
+            except (ValueError, KeyError, TypeError):
+                return None
+            return [f for f in map(str, files) if _inside(out, f)]
+    if not text.startswith("# flightnav"):
+        return None
+    import re
+
+    links = re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", text)
+    return [REPORT_NAME] + [f for f in links if _inside(out, f)]
+
+
+def _inside(out: Path, rel: str) -> bool:
+    """``rel`` names a path strictly inside ``out`` (no absolute path, no ``..``)."""
+    q = Path(rel)
+    return bool(rel) and not q.is_absolute() and ".." not in q.parts
+
+
+def _all_files(out: Path) -> list[str]:
+    return sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if not p.is_dir())
+
+
+def check_report_dir(out_dir) -> None:
+    """Raise :class:`ReportDirError` unless a report may replace what ``out_dir`` holds.
+
+    Allowed: a missing or empty directory, or one holding a previous flightnav report and
+    nothing else. Refused: a file, a directory with files no flightnav report made (they
+    would be left beside a report they do not belong to, or lost).
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ReportDirError(f"{out}: exists and is not a directory; name a directory")
+    made = report_files(out)
+    if made is None:
+        some = _all_files(out)
+        raise ReportDirError(f"{out}: is not empty and holds no flightnav report (e.g. {some[0] if some else 'a subdirectory'}); "
+                             "name a new or empty directory")
+    others = [f for f in _all_files(out) if f not in set(made)]
+    if others:
+        raise ReportDirError(f"{out}: holds {len(others)} file(s) the previous report did not make (e.g. {others[0]}); "
+                             "move them away or name another directory")
+
+
+@contextlib.contextmanager
+def staged_report(out_dir):
+    """Build a report aside and move it into ``out_dir`` whole.
+
+    Yields a new, empty directory beside ``out_dir`` (``.NAME.tmp-...``, same filesystem):
+    write every figure and ``report.md`` there. When the block ends normally the directory
+    takes ``out_dir``'s place in one rename (Linux: an atomic exchange with the previous report
+    directory, which is then deleted; elsewhere two renames a moment apart). When the block
+    raises, the staging directory is deleted and ``out_dir`` is left as it was. A reader of
+    ``out_dir`` sees the old report or the new one, never a mix or a half-written PNG.
+
+    ``out_dir`` must pass :func:`check_report_dir` (checked before and again at the move).
+    """
+    import secrets
+    import shutil
+
+    out = Path(out_dir)
+    if out.is_symlink():
+        out = out.resolve()
+    check_report_dir(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}-{secrets.token_hex(4)}"
+    tmp = out.parent / f".{out.name}.tmp-{tag}"
+    os.mkdir(tmp)  # the umask's permissions, as a plain mkdir of out_dir would have
+    try:
+        yield tmp
+        check_report_dir(out)  # again: something may have been written there meanwhile
+        if out.exists():
+            try:
+                os.chmod(tmp, os.stat(out).st_mode & 0o7777)
+            except OSError:
+                pass
+        old = out.parent / f".{out.name}.old-{tag}"
+        if not out.exists():
+            os.rename(tmp, out)
+        elif _exchange(tmp, out):
+            old = tmp  # the previous report is now at the staging name
+        else:
+            os.rename(out, old)
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                os.rename(old, out)
+                raise
+    except BaseException:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old.exists():  # delete the previous report: the files it made, then its emptied folders
+        for f in report_files(old) or []:
+            with contextlib.suppress(OSError):
+                (old / f).unlink()
+        for d in sorted((q for q in old.rglob("*") if q.is_dir()), key=lambda q: len(q.parts), reverse=True):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        with contextlib.suppress(OSError):
+            old.rmdir()  # anything else (written there during the move) stays, at this name
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    return fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0

@@ -377,3 +377,111 @@ def test_plot_monte_carlo(tmp_path):
     assert _notes(figs[0][1]) == [f"{100 * frac_all:.1f}% of epochs inside the 95% band"]
     with pytest.raises(ValueError):
         R.plot_monte_carlo(tmp_path, t, rms, sig, labels[:2], nees, (lo, hi), n_runs, dof)
+
+
+# --------------------------------------------------------------------------------------------
+# Figures a reader can read (issue 9)
+# --------------------------------------------------------------------------------------------
+
+def _drawn_points(artist):
+    if hasattr(artist, "get_xdata"):
+        return len(artist.get_xdata())
+    return sum(len(p.vertices) for p in artist.get_paths())
+
+
+def test_innovations_of_a_long_flight_are_drawn_per_bucket_with_rejected_fixes_apart(tmp_path):
+    """18,000 fixes per panel (5 h at 1 Hz) were drawn as a solid black band of 4000 points."""
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 18000.0, 1.0)
+    k = t.size
+    s = np.tile([30.0, 30.0, 30.0, 10.0, 10.0, 10.0], (k, 1))
+    nu = rng.normal(0, 1, (k, 6)) * s
+    ok = np.ones(k, bool)
+    bad = np.array([500, 3800, 6600, 6800])
+    nu[bad, 1] = [150.0, -140.0, 160.0, 145.0]
+    ok[bad] = False
+    with R.capture_figures() as figs:
+        (p,) = R.plot_innovations(tmp_path, t, nu, s, ok)
+    _check_png(p)
+    ((_, fig),) = figs
+    for ax in fig.axes:
+        drawn = [*ax.lines, *ax.collections]
+        assert max(_drawn_points(a) for a in drawn) <= 1000, [(a.get_label(), _drawn_points(a)) for a in drawn]
+        env = _by_gid(ax, "innovation_envelope")
+        assert len(env) == 2  # min-max and central 95 %, as bands
+        assert _band_extent(ax) == pytest.approx((-90.0, 90.0) if "position" in ax.get_title() else (-30.0, 30.0))
+    ax_n = fig.axes[2]  # (c) North position: axes are row-major, rows E, N, U
+    assert ax_n.get_title() == "(c) North position"
+    rej = [ln for ln in _by_gid(ax_n, "rejected") if ln.get_label() == "rejected (4)"]
+    assert len(rej) == 1 and rej[0].get_marker() == "x" and len(rej[0].get_xdata()) == 4
+    names = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert "rejected (4)" in names and "accepted: central 95%" in names
+    # the central 95 % band of consistent innovations lies inside the predicted 3-sigma band
+    band95 = [a for a in _by_gid(ax_n, "innovation_envelope") if a.get_label() == "accepted: central 95%"][0]
+    y95 = np.concatenate([q.vertices[:, 1] for q in band95.get_paths()])
+    assert 1.5 * 30 < np.nanmax(np.abs(y95)) < 3 * 30
+
+
+def test_sensor_error_legend_is_outside_the_data(tmp_path):
+    t = np.arange(0.0, 18000.0, 1.0)
+    k = t.size
+    rng = np.random.default_rng(6)
+    true_a = np.cumsum(rng.normal(0, 0.3, (k, 3)), axis=0) * R.MICRO_G  # wanders over the whole panel
+    est_a = true_a + rng.normal(0, 3, (k, 3)) * R.MICRO_G
+    sa = np.full((k, 3), 15.0 * R.MICRO_G)
+    with R.capture_figures() as figs:
+        R.plot_sensor_errors(tmp_path, t, est_a / 1e3, true_a / 1e3, est_a, true_a, sa / 1e3, sa)
+    for _, fig in figs:
+        fig.canvas.draw()
+        legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None] + list(fig.legends)
+        assert legends and not any(ax.get_legend() for ax in fig.axes)  # below the panels, not in one
+        box = legends[0].get_window_extent()
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_window_extent()), ax.get_title()
+
+
+# --------------------------------------------------------------------------------------------
+# Report directories (issue 9): built aside, moved in whole
+# --------------------------------------------------------------------------------------------
+
+def _write_one(out, title="flightnav replay: pure SINS"):
+    t = np.arange(0.0, 100.0)
+    (p,) = R.plot_height_error([R.Series("SINS", t, np.sin(t))], out, dpi=40)
+    return R.write_report(out, [p], {"horizontal_position_error_m": {"rms": 1.0, "max": 2.0, "final": 1.5}}, {}, "x", title=title)
+
+
+def test_report_manifest_names_what_the_report_made(tmp_path):
+    _write_one(tmp_path / "r")
+    assert R.report_files(tmp_path / "r") == ["report.md", "height_error.png"]
+    assert R.report_files(tmp_path / "missing") == []
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    assert R.report_files(tmp_path / "other") is None
+    with pytest.raises(R.ReportDirError, match="notes.txt"):
+        R.check_report_dir(tmp_path / "other")
+    (tmp_path / "r" / "mine.txt").write_text("mine")
+    with pytest.raises(R.ReportDirError, match="mine.txt"):
+        R.check_report_dir(tmp_path / "r")
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2-exchange", "two-renames"])
+def test_staged_report_replaces_the_old_one_whole_or_not_at_all(tmp_path, monkeypatch, exchange):
+    if not exchange:  # a system without renameat2(RENAME_EXCHANGE): the fallback
+        monkeypatch.setattr(R, "_exchange", lambda a, b: False)
+    out = tmp_path / "rep"
+    _write_one(out)
+    (out / "innovations.png").write_bytes(b"\x89PNG old")  # a figure the old report made...
+    md = (out / "report.md").read_text().replace('"height_error.png"', '"height_error.png", "innovations.png"')
+    (out / "report.md").write_text(md)  # ...and listed
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(RuntimeError):
+        with R.staged_report(out) as tmp:
+            _write_one(tmp)
+            raise RuntimeError("a figure failed")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # no staging left behind
+    with R.staged_report(out) as tmp:
+        _write_one(tmp, title="flightnav replay: second")
+    assert sorted(p.name for p in out.iterdir()) == ["height_error.png", "report.md"]
+    assert (out / "report.md").read_text().startswith("# flightnav replay: second")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
