@@ -17,6 +17,7 @@ Layout (1024 x 640, scaled to another ``size``)::
     | BDII      |  m/s  [                        ]  m  m/s| input     |
     | errors    |       [ warning banner         ]       |           |
     | lost/marks|         key hints                     |           |
+    | load (g)  |                                       |           |
     +-----------+---------------------------------------+-----------+
 
 Senses (what a pilot expects from an attitude indicator; the tests check them):
@@ -135,6 +136,10 @@ class HudState:
         source; the keys of ``STANDARD_KEYS`` are listed first and not repeated.
     show_help : draw the key-help overlay.
     help_key : the key that shows the key help (named in the hint line), or "".
+    load_factor : normal load factor, g (1 in level flight; JSBSim's ``accelerations/Nz``),
+        or None (shown as an em dash).
+    load_limits : the aircraft's limit loads ``(min, max)``, g; a load factor outside them
+        is shown highlighted (amber). None: no highlight.
     """
 
     sim_time_s: float = 0.0
@@ -161,6 +166,20 @@ class HudState:
     help: tuple[tuple[str, str], ...] | list[tuple[str, str]] = field(default_factory=tuple)
     show_help: bool = False
     help_key: str = ""
+    load_factor: float | None = None
+    load_limits: tuple[float, float] | None = None
+
+
+def load_factor_over(state: HudState) -> bool:
+    """The state's load factor is outside its limit loads (the HUD highlights it)."""
+    nz, lim = state.load_factor, state.load_limits
+    if nz is None or lim is None:
+        return False
+    try:
+        nz = float(nz)
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(nz) and not (lim[0] <= nz <= lim[1])
 
 
 def format_error_m(value: float | None) -> str:
@@ -374,6 +393,7 @@ class Hud:
         pygame.draw.line(surf, FRAME, (x0, st.y + 462 * sy), (st.right - 12 * sx, st.y + 462 * sy))
         self._put(surf, "LOST TIME", 16, LABEL, "midleft", (x0, st.y + 486 * sy))
         self._put(surf, "MARKS", 16, LABEL, "midleft", (x0, st.y + 514 * sy))
+        self._put(surf, "LOAD FACTOR", 16, LABEL, "midleft", (x0, st.y + 548 * sy))
 
         # Controls panel.
         ct = R["controls"]
@@ -739,6 +759,21 @@ class Hud:
         self._put(surf, texts["lost_time"], 22, AMBER if lost > 0 else VALUE, "midright", (x1, p.y + 486 * sy))
         texts["marks"] = str(int(st.marks))
         self._put(surf, texts["marks"], 22, VALUE, "midright", (x1, p.y + 514 * sy))
+        nz = st.load_factor
+        try:
+            nz = float(nz) if nz is not None else None
+        except (TypeError, ValueError):
+            nz = None
+        texts["load_factor"] = f"{nz:+.2f} g" if nz is not None and math.isfinite(nz) else DASH
+        over = load_factor_over(st)
+        texts["load_factor_over"] = "over" if over else ""
+        box = pygame.Rect(0, 0, round(84 * sx), round(26 * sy))
+        box.midright = (round(x1), round(p.y + 548 * sy))
+        R["load_factor"] = box
+        if over:  # outside the limit load: amber, like the warning banner
+            pygame.draw.rect(surf, AMBER, box, border_radius=round(4 * self._s))
+        self._put(surf, texts["load_factor"], 24, BLACK if over else VALUE, "midright", (x1 - (6 * sx if over else 0),
+                                                                                         p.y + 549 * sy))
         self.texts = texts
 
     # Controls panel ----------------------------------------------------------------------
@@ -863,6 +898,8 @@ def sample_state() -> HudState:
         marks=2,
         help=(("Arrows / numpad", "stick"), ("Z / X", "rudder"), ("PgUp / PgDn", "throttle")),
         help_key="H",
+        load_factor=1.10,
+        load_limits=(-1.9, 3.8),
     )
 
 

@@ -31,6 +31,11 @@ of a planned outage (``[start, end)`` in simulation time), the interval goes to 
 file as two ``outage`` events and to the sidecar, and ``flightnav replay --outage START:END``
 re-creates it (the exact command is printed at the end of the flight).
 
+Load factor (:class:`flightmodel.aircraft.LoadFactorWatch`, docs/controls.md): beyond the
+aircraft's limit load (ultimate / 1.5) a live flight goes on with a HUD warning and ``over-g``
+events; it ends when that lasts more than 2 s or the ultimate load is passed (a headless
+``flightnav run`` ends at the ultimate load at once, as before).
+
 Everything that touches the clock, the commands or the window is injectable, so the tests
 drive a session frame by frame with a fake clock and synthetic commands.
 """
@@ -52,7 +57,7 @@ from typing import Callable
 
 import numpy as np
 
-from flightmodel.aircraft import Aircraft, AircraftError
+from flightmodel.aircraft import Aircraft, AircraftError, LoadFactorWatch
 from nav import metrics
 from nav import sensors as S
 from nav.sins import Sins
@@ -90,6 +95,7 @@ __all__ = [
     "FlightResult",
     "FlySession",
     "sidecar_path",
+    "display_problem",
     "read_sidecar",
     "parse_speed",
     "replay_command",
@@ -133,6 +139,28 @@ _USER_ENDS = ("duration", "quit", "restart", "interrupted", "stopped")
 
 class LiveError(Exception):
     """A live flight cannot start; the message is one line naming the problem and the fix."""
+
+
+#: Platforms whose SDL shows windows through X11 or Wayland (elsewhere a display is always there).
+_X11_PLATFORMS = ("linux", "freebsd", "openbsd", "netbsd", "dragonfly", "sunos")
+
+
+def display_problem(env=None, platform: str | None = None) -> str | None:
+    """Why ``flightnav fly`` cannot show its window here, or None.
+
+    On Linux (and the other X11/Wayland systems) with neither ``DISPLAY`` nor
+    ``WAYLAND_DISPLAY`` set, SDL falls back to its offscreen driver: the flight would run
+    unseen and get no input. An explicit ``SDL_VIDEODRIVER`` (``dummy``, ``offscreen``,
+    ``kmsdrm``...) is the user's choice and is respected.
+    """
+    env = os.environ if env is None else env
+    platform = sys.platform if platform is None else platform
+    if not platform.startswith(_X11_PLATFORMS):
+        return None
+    if env.get("SDL_VIDEODRIVER") or env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"):
+        return None
+    return ("no display (neither DISPLAY nor WAYLAND_DISPLAY is set): the window would fly unseen with no input; "
+            "fly headless with --no-window (e.g. --no-window --input script:FILE), or run it on a desktop session")
 
 
 def parse_speed(text: str) -> int:
@@ -944,13 +972,17 @@ class LiveFlight:
         sinks = [self.file_sink, self.nav]
         if self.feed is not None:
             sinks.append(_ViewerEvents(self.feed))
+        #: the live load-factor rule: warn beyond the limit load, end when sustained or at the ultimate load
+        self.load_watch = LoadFactorWatch(aircraft.envelope)
         try:
             self.loop = FlightLoop(aircraft, source, imu_rate_hz=scenario.rates.imu_hz, pilot_rate_hz=scenario.rates.pilot_hz,
-                                   duration_s=duration_s, sinks=sinks, block_steps=block_steps)
+                                   duration_s=duration_s, sinks=sinks, block_steps=block_steps, load_watch=self.load_watch)
         except BaseException:
             self.writer.abort()
             raise
         length = "unlimited" if duration_s is None else f"{duration_s:.0f} s"
+        if duration_s is not None:  # fly's duration is always --duration's, never the scenario's
+            self.loop.duration_from = f"--duration {duration_s:g}"
         self.loop.mark("start", f"{scenario.name}: {scenario.aircraft}, {length}, live ({pilot_source})")
         self.result: FlightResult | None = None
         self.lost_s = 0.0
@@ -1069,6 +1101,10 @@ class FlySession:
     def __init__(self, options: FlyOptions, *, clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep, log: Callable[[str], None] | None = None,
                  say: Callable[[str], None] | None = None, viewer_factory: Callable | None = None):
+        if options.window:  # before anything starts: no window would open, nothing would fly it
+            problem = display_problem()
+            if problem is not None:
+                raise LiveError(problem)
         import nav.integration  # noqa: F401  (imports scipy: ~1 s, before any clock runs)
 
         from .scenario import ScenarioError, load_scenario
@@ -1086,6 +1122,10 @@ class FlySession:
         self.scenario = sc
         if options.duration_s is not None and not (options.duration_s > 0 and math.isfinite(options.duration_s)):
             raise LiveError(f"--duration {options.duration_s}: must be a positive number of seconds")
+        if options.duration_s is not None and options.duration_s < 2.0 / sc.rates.imu_hz:
+            shortest = 2.0 / sc.rates.imu_hz
+            raise LiveError(f"--duration {options.duration_s:g}: shorter than one SINS update (two IMU samples, "
+                            f"{shortest:g} s at {sc.rates.imu_hz} Hz); give --duration {shortest:g} or more")
         # input
         self.script = None
         self.input = None  # the live input (joystick/keyboard), also the command source
@@ -1099,6 +1139,9 @@ class FlySession:
             except ScenarioError as e:
                 raise LiveError(str(e)) from None
             self.pilot_name = f"script: {file}"
+            if options.controls is not None:
+                self.log(f"flightnav: warning: --controls {options.controls} has no effect with --input script:FILE "
+                         "(the script flies the controls): drop it, or fly with --input auto, joystick or keyboard; flying on")
         elif kind in ("auto", "joystick", "keyboard"):
             from flightmodel.inputs import (
                 ControlsError,
@@ -1405,8 +1448,14 @@ class FlySession:
         now = self.clock()
         self._messages = [(m, until) for m, until in self._messages if until > now]
         warning = None
+        lw = f.load_watch
+        lo, hi = lw.limits
         if self.waiting and f.result is not None:
             warning = f"flight ended: {f.result.reason} ({f.result.detail}); saved. R: new flight, Esc: quit"
+        elif lw.over and f.result is None:
+            left = max(0.0, lw.sustain_s - lw.over_for_s)
+            side = hi if lw.nz > hi else lo
+            warning = f"OVER-G {lw.nz:+.2f} g, limit load {side:+.2f} g: ease off, the flight ends in {left:.1f} s"
         elif self.input is not None and self.input.warning:
             warning = self.input.warning
         elif self._messages:
@@ -1419,6 +1468,7 @@ class FlySession:
             bdii=nav.bdii_state(loop.time_s), sins_error_m=nav.sins_error_m, sins_bdii_error_m=nav.sins_bdii_error_m,
             input_source=src, warning=warning, lost_time_s=self.pacer.lost_s, marks=self.marks,
             help=tuple(self.input.key_help) if self.input is not None else (), show_help=self.show_help, help_key="H",
+            load_factor=st.nz, load_limits=(lo, hi),
         )
 
     # -- the whole session ----------------------------------------------------------------------

@@ -68,6 +68,10 @@ class FlightLoop:
     sinks : sequence of Sink
     block_steps : int, optional
         Simulation steps per block (default: one second).
+    load_watch : flightmodel.aircraft.LoadFactorWatch, optional
+        A live flight's load-factor rule (warn, then end when sustained) in place of the
+        aircraft's immediate end at the ultimate load; its events go to the sinks. None
+        (headless runs): :meth:`Aircraft.end_reason` alone.
     """
 
     def __init__(
@@ -79,6 +83,7 @@ class FlightLoop:
         duration_s: float | None,
         sinks: Sequence[Sink] = (),
         block_steps: int | None = None,
+        load_watch=None,
     ):
         sim = aircraft.sim_rate_hz
         if sim % imu_rate_hz or sim % pilot_rate_hz:
@@ -91,6 +96,7 @@ class FlightLoop:
         self.dt = aircraft.dt
         self.total_steps = None if duration_s is None else int(round(duration_s * sim))
         self.block_steps = block_steps or sim
+        self.load_watch = load_watch
         self.synth = ImuSynthesizer(imu_rate_hz)
         self.step = 0
         self.end: tuple[str, str] | None = None
@@ -142,11 +148,22 @@ class FlightLoop:
         while done < n_steps and self.end is None:
             k = self.step
             if total is not None and k >= total:
-                self.end = ("duration", f"flew the scenario's {total * self.dt:.0f} s")
+                flown = f"{total * self.dt:g} s"
+                self.end = ("duration", f"flew the scenario's {flown}" if self.duration_from == "scenario"
+                            else f"flew {flown} ({self.duration_from})")
                 break
             if k % pilot_div == 0:
                 st = ac.state(self._last_row)
-                why = ac.end_reason(st, self._state)
+                watch = self.load_watch
+                if watch is None:
+                    why = ac.end_reason(st, self._state)
+                else:
+                    why = ac.end_reason(st, self._state, check_load=False)
+                    if why is None:
+                        events, why = watch.check(st)
+                        for t, kind, detail in events:
+                            for sink in self.sinks:
+                                sink.on_event(t, kind, detail)
                 self._state = st
                 if why is not None:
                     self.end = why
@@ -205,6 +222,8 @@ class FlightLoop:
 
     #: Time of the last truth row handed to the sinks, s.
     released_duration_s = 0.0
+    #: where the duration came from, for the end detail: "scenario", or e.g. "--duration 30"
+    duration_from = "scenario"
 
     def _flush(self, final: bool) -> None:
         """Convert buffered raw rows to truth/IMU and hand a block to the sinks.

@@ -168,23 +168,117 @@ class AircraftState(NamedTuple):
         return self.v_n[2]
 
 
+#: Factor of safety between the limit load and the ultimate load (FAR/CS 23.303: ultimate =
+#: 1.5 x limit). :data:`ENVELOPES` holds ultimate load factors; the limit loads are derived.
+ULTIMATE_FACTOR = 1.5
+
+#: ``flightnav fly`` only: a load factor beyond the limit load (but within the ultimate load)
+#: ends the flight once it has lasted longer than this continuously, s.
+OVER_G_SUSTAIN_S = 2.0
+
+
 @dataclass(frozen=True)
 class Envelope:
-    """Limits beyond which a flight ends: calibrated airspeed (m/s), load factor, height (m)."""
+    """Limits beyond which a flight ends: calibrated airspeed (m/s), load factor, height (m).
+
+    ``max_nz`` and ``min_nz`` are the ultimate load factors (g); the limit loads are
+    ``limit_max_nz = max_nz / ULTIMATE_FACTOR`` and ``limit_min_nz = min_nz / ULTIMATE_FACTOR``.
+    """
 
     max_cas_m_s: float
     max_nz: float
     min_nz: float
     max_h_m: float = 25000.0
 
+    @property
+    def limit_max_nz(self) -> float:
+        """Positive limit load factor, g (ultimate / :data:`ULTIMATE_FACTOR`)."""
+        return self.max_nz / ULTIMATE_FACTOR
 
-#: Out-of-envelope limits by aircraft (about 1.1 x Vne and the ultimate load factors).
+    @property
+    def limit_min_nz(self) -> float:
+        """Negative limit load factor, g (ultimate / :data:`ULTIMATE_FACTOR`)."""
+        return self.min_nz / ULTIMATE_FACTOR
+
+
+#: Out-of-envelope limits by aircraft (about 1.1 x Vne and the ultimate load factors; the
+#: C172's +5.7 g is 1.5 x its +3.8 g limit load).
 ENVELOPES = {
     "c172p": Envelope(max_cas_m_s=1.1 * 163 * KT, max_nz=5.7, min_nz=-2.8, max_h_m=8000.0),
     "c172x": Envelope(max_cas_m_s=1.1 * 163 * KT, max_nz=5.7, min_nz=-2.8, max_h_m=8000.0),
     "f16": Envelope(max_cas_m_s=1.1 * 800 * KT, max_nz=13.5, min_nz=-4.5, max_h_m=18000.0),
 }
 DEFAULT_ENVELOPE = Envelope(max_cas_m_s=400.0, max_nz=12.0, min_nz=-6.0)
+
+
+class LoadFactorWatch:
+    """The load-factor rule of a live flight (``flightnav fly``), tick by tick.
+
+    A headless run ends the moment the load factor leaves the ultimate load
+    (:meth:`Aircraft.end_reason`). A pilot in the loop gets a warning first: beyond the limit
+    load (ultimate / :data:`ULTIMATE_FACTOR`) the flight goes on, an ``over-g`` event
+    (``begins``) is recorded and the HUD shows it; back within the limit load, a second
+    ``over-g`` event (``ends``, with its duration and peak). The flight ends (``out of
+    envelope``) when the load factor leaves the ultimate load, or stays beyond the limit load
+    for longer than ``sustain_s`` continuously.
+
+    :meth:`check` is called with every pilot tick's state in place of the load-factor check
+    of :meth:`Aircraft.end_reason` (``check_load=False``).
+    """
+
+    def __init__(self, envelope: Envelope, sustain_s: float = OVER_G_SUSTAIN_S):
+        self.envelope = envelope
+        self.sustain_s = float(sustain_s)
+        self.nz = 1.0  #: the last load factor checked, g
+        self.since_s: float | None = None  #: start of the exceedance going on, s (None: within the limit load)
+        self.peak_nz = 0.0  #: the largest |load factor| of the exceedance going on (signed), g
+        self.count = 0  #: exceedances so far
+        self.t_s = 0.0  #: time of the last tick checked, s
+
+    @property
+    def limits(self) -> tuple[float, float]:
+        """The limit loads ``(min, max)``, g."""
+        return self.envelope.limit_min_nz, self.envelope.limit_max_nz
+
+    @property
+    def over(self) -> bool:
+        """The load factor is beyond the limit load now."""
+        return self.since_s is not None
+
+    @property
+    def over_for_s(self) -> float:
+        """How long the exceedance going on has lasted, s (0 within the limit load)."""
+        return 0.0 if self.since_s is None else self.t_s - self.since_s
+
+    def check(self, s: AircraftState) -> tuple[list[tuple[float, str, str]], tuple[str, str] | None]:
+        """The events of this tick (``(time_s, "over-g", detail)``) and why the flight ends, or None."""
+        e = self.envelope
+        nz, t = s.nz, s.t_s
+        self.nz, self.t_s = nz, t
+        lo, hi = self.limits
+        limit = f"the limit load ({lo:+.2f} to {hi:+.2f} g)"
+        ultimate = f"the ultimate load ({e.min_nz:+.2f} to {e.max_nz:+.2f} g)"
+        events = []
+        if not (e.min_nz <= nz <= e.max_nz):
+            return events, ("out of envelope", f"load factor {nz:+.2f} g beyond {ultimate}")
+        if lo <= nz <= hi:
+            if self.since_s is not None:
+                detail = f"ends: back within the limit load after {t - self.since_s:.2f} s, peak {self.peak_nz:+.2f} g"
+                events.append((t, "over-g", detail))
+                self.since_s = None
+            return events, None
+        if self.since_s is None:
+            self.since_s, self.peak_nz = t, nz
+            self.count += 1
+            detail = (f"begins: load factor {nz:+.2f} g beyond {limit}; the flight ends after {self.sustain_s:g} s "
+                      f"beyond it or at {ultimate}")
+            events.append((t, "over-g", detail))
+        elif abs(nz) > abs(self.peak_nz):
+            self.peak_nz = nz
+        if t - self.since_s > self.sustain_s + 1e-9:
+            detail = f"load factor beyond {limit} for {t - self.since_s:.2f} s, peak {self.peak_nz:+.2f} g"
+            return events, ("out of envelope", detail)
+        return events, None
 
 
 #: Below this height above ground the gear and structure contacts are polled, m.
@@ -457,7 +551,8 @@ class Aircraft:
         """Number of contact points (gear or structure) touching the ground."""
         return sum(1 for w in self._wow if w() > 0.5)
 
-    def end_reason(self, s: AircraftState, before: AircraftState | None = None) -> tuple[str, str] | None:
+    def end_reason(self, s: AircraftState, before: AircraftState | None = None,
+                   check_load: bool = True) -> tuple[str, str] | None:
         """Why the flight cannot go on, or None: ``(reason, one-line detail)``.
 
         ``before`` is the state one pilot tick earlier: a ground impact is described by it
@@ -466,7 +561,9 @@ class Aircraft:
         Checks, in order: non-finite state (numerical divergence); ground contact of an
         aircraft that started airborne, or below-terrain height (ground impact; JSBSim would
         keep integrating a crashed aircraft at ground level); calibrated airspeed, load
-        factor or height beyond :data:`ENVELOPES` (out of envelope).
+        factor or height beyond :data:`ENVELOPES` (out of envelope). The load factor is
+        checked against the ultimate load, at once; ``check_load=False`` leaves it to the
+        caller (a live flight's :class:`LoadFactorWatch`).
         """
         if not math.isfinite(s.lat_rad + s.h_m + s.airspeed_m_s + s.roll_rad + s.nz):  # NaN or inf in any
             return "divergence", "JSBSim state is not finite"
@@ -483,7 +580,7 @@ class Aircraft:
         e = self.envelope
         if s.calibrated_airspeed_m_s > e.max_cas_m_s:
             return "out of envelope", f"overspeed: {s.calibrated_airspeed_m_s:.0f} m/s calibrated, limit {e.max_cas_m_s:.0f} m/s"
-        if not (e.min_nz <= s.nz <= e.max_nz):
+        if check_load and not (e.min_nz <= s.nz <= e.max_nz):
             return "out of envelope", f"load factor {s.nz:.1f} g outside {e.min_nz} to {e.max_nz} g"
         if s.h_m > e.max_h_m:
             return "out of envelope", f"height {s.h_m:.0f} m above the {e.max_h_m:.0f} m limit"

@@ -403,17 +403,41 @@ throttle = [1.0, 1.0]
     assert res.sidecar.exists()
 
 
+def _journal_truth_rows(part: Path) -> int:
+    """Truth rows the running flight has written to the journal of ``part`` so far (0 before
+    it has any): the record headers of its segments, read as :func:`app.flightfile.recover` does."""
+    from app import flightfile as FF
+
+    rows = 0
+    for _, seg in FF._journal_segments(part):
+        try:
+            data = seg.read_bytes()
+        except OSError:  # deleted by the writer meanwhile: its rows are in a later segment
+            continue
+        pos = 0
+        while (h := FF._parse_header(data, pos)) is not None:
+            kind, start, n, _, nbytes, _ = h
+            if kind == FF._ROW_GROUPS.index("truth"):
+                rows = max(rows, start + n)
+            pos += FF._REC + nbytes
+    return rows
+
+
 def test_ctrl_c_ends_the_flight_with_its_file_saved(tmp_path):
     out = tmp_path / "int.h5"
+    part = out.with_name(out.name + ".part")
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", JSBSIM_DEBUG="0")
     p = subprocess.Popen([sys.executable, "-m", "app.cli", "fly", "--no-window", "--no-viewer", "--input", SCRIPT,
                           "--realtime", "-o", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     try:
-        deadline = time.monotonic() + 60
-        while not out.with_name(out.name + ".part").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(1.5)
+        # Wait for the event, not for wall time: 1 s of flight (200 truth rows at 200 Hz) in the
+        # journal, however slowly a loaded machine flies it.
+        deadline = time.monotonic() + 120
+        while _journal_truth_rows(part) < 200:
+            assert p.poll() is None, p.communicate()[1]
+            assert time.monotonic() < deadline, "the flight did not reach 1 s in 120 s"
+            time.sleep(0.05)
         p.send_signal(signal.SIGINT)
         stdout, stderr = p.communicate(timeout=60)
     finally:
