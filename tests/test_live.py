@@ -68,8 +68,14 @@ OUT_ON, OUT_OFF = 40.0, 80.0
 @pytest.fixture(scope="module")
 def outage_flight(tmp_path_factory):
     d = tmp_path_factory.mktemp("live")
+    # the paper scenario, but starting with the random `default` initial errors (3 m of position
+    # error): with the paper's exact start the 30 m fixes still build the filter's sigma up over these
+    # 120 s, and the outage's growth and the fall after it would not stand out
+    text = (ROOT / "assets" / "scenarios" / "paper.toml").read_text()
+    assert 'initial_errors = "paper"' in text
+    (d / "paper-default-initial.toml").write_text(text.replace('initial_errors = "paper"', 'initial_errors = "default"'))
     clock = FakeClock()
-    s = session(d, "outage.h5", clock=clock, speed="2x")
+    s = session(d, "outage.h5", clock=clock, speed="2x", scenario=str(d / "paper-default-initial.toml"))
     s.start()
     bdii = {}
     drive(s, clock, OUT_ON)
