@@ -543,7 +543,8 @@ def _read_file(p: pathlib.Path, source: str) -> dict:
     except OSError as exc:
         raise ControlsError(f"{source}: cannot read: {exc.strerror or exc}", source=source) from None
     except UnicodeDecodeError as exc:
-        raise ControlsError(f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})", source=source) from None
+        raise ControlsError(f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start}); TOML files must be UTF-8: "
+                            "save it as UTF-8", source=source) from None
     return _parse_partial(text, source)
 
 
