@@ -202,19 +202,34 @@ def _F_into(out, lat, h, v, f_n, C, inv_tau_g, inv_tau_a, k1, k2):
     dg_dlat, dg_dh = gravity_derivatives(lat, h)
     vx = _skew(v)
 
-    # attitude: phi' = -omega_in x phi + d omega_in - C_nb eps
-    out[ATT, ATT] = -_skew(w_ie + w_en)
-    out[ATT, VEL] = d_en_dv
-    out[ATT, POS] = d_ie_dp + d_en_dp
-    out[ATT, GYRO] = -C
-    # velocity: dv' = f_n x phi - (2 w_ie + w_en) x dv + v x (2 d w_ie + d w_en) + dg + C_nb nabla
-    out[VEL, ATT] = _skew(f_n)
-    out[VEL, VEL] = _mm3(vx, d_en_dv) - _skew(2.0 * w_ie + w_en)
-    dvp = _mm3(vx, 2.0 * d_ie_dp + d_en_dp)
+    w_in = np.empty(3)  # w_ie + w_en
+    w_2 = np.empty(3)  # 2 w_ie + w_en
+    d_2 = np.empty((3, 3))  # 2 d w_ie + d w_en
+    for i in range(3):
+        w_in[i] = w_ie[i] + w_en[i]
+        w_2[i] = 2.0 * w_ie[i] + w_en[i]
+        for j in range(3):
+            d_2[i, j] = 2.0 * d_ie_dp[i, j] + d_en_dp[i, j]
+    sk_in, sk_f, sk_2 = _skew(w_in), _skew(f_n), _skew(w_2)
+    vx_en = _mm3(vx, d_en_dv)
+    dvp = _mm3(vx, d_2)
     dvp[2, 0] -= dg_dlat  # g_n = [0, 0, -g(lat, h)]
     dvp[2, 2] -= dg_dh
-    out[VEL, POS] = dvp
-    out[VEL, ACC] = C
+    # The blocks element by element (the same values as the array expressions): an array
+    # assigned to a slice makes numba compile its shape-mismatch message, seconds on a cold cache.
+    a0, v0, p0, g0, c0 = ATT.start, VEL.start, POS.start, GYRO.start, ACC.start
+    for i in range(3):
+        for j in range(3):
+            # attitude: phi' = -omega_in x phi + d omega_in - C_nb eps
+            out[a0 + i, a0 + j] = -sk_in[i, j]
+            out[a0 + i, v0 + j] = d_en_dv[i, j]
+            out[a0 + i, p0 + j] = d_ie_dp[i, j] + d_en_dp[i, j]
+            out[a0 + i, g0 + j] = -C[i, j]
+            # velocity: dv' = f_n x phi - (2 w_ie + w_en) x dv + v x (2 d w_ie + d w_en) + dg + C_nb nabla
+            out[v0 + i, a0 + j] = sk_f[i, j]
+            out[v0 + i, v0 + j] = vx_en[i, j] - sk_2[i, j]
+            out[v0 + i, p0 + j] = dvp[i, j]
+            out[v0 + i, c0 + j] = C[i, j]
     # position: [lat, lon, h]' = [v_N / (R_M + h), v_E / ((R_N + h) cos lat), v_U]
     out[DLAT, VEL.start + 1] = 1.0 / Rm
     out[DLON, VEL.start + 0] = 1.0 / (Rn * c)
@@ -462,22 +477,43 @@ DISCRETIZATION_ORDER = 5
 
 @njit(cache=True)
 def _series(F_c, Q_c, dt, order):
+    # Phi = I + A + A^2/2 + ..., A = F dt; Qd = Q dt + L(Q) dt^2/2 + ..., L(X) = F X + (F X)'.
+    # Loops for the element-wise parts (the same IEEE operations as the array expressions,
+    # which take numba several times longer to compile); np.dot for the products.
     n = F_c.shape[0]
-    A = F_c * dt
-    Phi = np.eye(n) + A
-    term = A.copy()
+    A = np.empty((n, n))
+    Phi = np.empty((n, n))
+    Qd = np.empty((n, n))
+    L = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            a = F_c[i, j] * dt
+            A[i, j] = a
+            Phi[i, j] = (1.0 if i == j else 0.0) + a
+            Qd[i, j] = Q_c[i, j] * dt
+            L[i, j] = Q_c[i, j]
+    term = A
     for k in range(2, order + 1):
-        term = (term @ A) / k
-        Phi += term
-    Qd = Q_c * dt
-    L = Q_c.copy()
+        term = np.dot(term, A)
+        for i in range(n):
+            for j in range(n):
+                t = term[i, j] / k
+                term[i, j] = t
+                Phi[i, j] += t
     fac = dt
     for k in range(2, order + 1):
-        FL = F_c @ L
-        L = FL + FL.T
+        FL = np.dot(F_c, L)
         fac = fac * dt / k
-        Qd += L * fac
-    return Phi, 0.5 * (Qd + Qd.T)
+        for i in range(n):
+            for j in range(n):
+                x = FL[i, j] + FL[j, i]
+                L[i, j] = x
+                Qd[i, j] += x * fac
+    Q_out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Q_out[i, j] = 0.5 * (Qd[i, j] + Qd[j, i])
+    return Phi, Q_out
 
 
 def discretize(F_c, Q_c, dt: float, order: int = DISCRETIZATION_ORDER) -> tuple[np.ndarray, np.ndarray]:

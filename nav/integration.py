@@ -325,9 +325,14 @@ def _record_epoch(rec, t, pair, st, x2, P, feedback, P_rec, k, out_pos, out_vel,
         for j in range(10):
             rec[_C_POS0 + j] = st[j]
     else:
-        p = st[0:3].copy().reshape(1, 3)
-        v = st[_S_V0:_S_V0 + 3].copy().reshape(1, 3)
-        q = st[_S_Q0:_S_Q0 + 4].copy().reshape(1, 4)
+        p = np.empty((1, 3))  # (element by element, as below: no reshape or array-to-slice
+        v = np.empty((1, 3))  # assignment, whose error messages take seconds to compile)
+        q = np.empty((1, 4))
+        for j in range(3):
+            p[0, j] = st[j]
+            v[0, j] = st[_S_V0 + j]
+        for j in range(4):
+            q[0, j] = st[_S_Q0 + j]
         _correct_pairs(p, v, q, x)
         for j in range(3):
             rec[_C_POS0 + j] = p[0, j]
@@ -340,7 +345,9 @@ def _record_epoch(rec, t, pair, st, x2, P, feedback, P_rec, k, out_pos, out_vel,
         rec[_C_GB0 + j] = st[_S_GYRO0 + j] + x[_X_GYRO0 + j]
         rec[_C_AB0 + j] = st[_S_ACC0 + j] + x[_X_ACC0 + j]
     if P_rec.shape[0]:
-        P_rec[k] = P
+        for i in range(P.shape[0]):
+            for j in range(P.shape[1]):
+                P_rec[k, i, j] = P[i, j]
     if j_out >= 0:
         for j in range(3):
             out_pos[j_out, j] = rec[_C_POS0 + j]

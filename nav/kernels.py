@@ -6,11 +6,22 @@ their readable reference, and the tests hold the two to agree to rounding. Conve
 equations are those modules' (wxyz quaternions, ENU, :mod:`nav.sins` steps 1-6).
 
 Vectors travel as tuples of floats so nothing is allocated per call.
+
+Every kernel of flightnav is compiled lazily, on its first call, for the argument types of
+that call, and kept in numba's on-disk cache (``cache=True``: ``__pycache__`` beside the
+sources, or ``NUMBA_CACHE_DIR``), so only the first command on a machine pays for compiling
+what it calls (``bench/first_run.py`` measures it). :func:`first_compile_note` has the
+command line say so, once, when that happens.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
+import tempfile
+import uuid
 
 import numpy as np
 from numba import njit
@@ -26,8 +37,11 @@ K_SOMIGLIANA = _earth.K_SOMIGLIANA
 M_GRAV = _earth.M_GRAV
 SMALL = 1e-8
 
+# The small helpers below are plain compiled calls (LLVM inlines them into the kernels that
+# call them); inlining them at numba's IR level made every kernel slower to compile.
 
-@njit(cache=True, inline="always")
+
+@njit(cache=True)
 def radii(lat):
     s = math.sin(lat)
     w = 1.0 - E2 * s * s
@@ -35,19 +49,19 @@ def radii(lat):
     return R_N * (1.0 - E2) / w, R_N
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def gravity_magnitude(lat, h):
     s2 = math.sin(lat) ** 2
     g0 = GAMMA_E * (1.0 + K_SOMIGLIANA * s2) / math.sqrt(1.0 - E2 * s2)
     return g0 * (1.0 - 2.0 / A * (1.0 + F + M_GRAV - 2.0 * F * s2) * h + 3.0 * h * h / (A * A))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def q_mult(p0, p1, p2, p3, q0, q1, q2, q3):
     return (
         p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
@@ -57,7 +71,7 @@ def q_mult(p0, p1, p2, p3, q0, q1, q2, q3):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def rv_to_q(x, y, z):
     a2 = x * x + y * y + z * z
     a = math.sqrt(a2)
@@ -70,7 +84,7 @@ def rv_to_q(x, y, z):
     return c, s * x, s * y, s * z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def q_to_rv(w, x, y, z):
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
@@ -82,7 +96,7 @@ def q_to_rv(w, x, y, z):
     return scale * x, scale * y, scale * z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def q_to_dcm(w, x, y, z):
     return (
         (w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
@@ -91,7 +105,7 @@ def q_to_dcm(w, x, y, z):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def solve_I_plus_skew(a0, a1, a2, y0, y1, y2):
     """Solve ``(I + [a x]) x = y``: ``x = (y - a x y + (a.y) a) / (1 + |a|^2)``."""
     c0, c1, c2 = cross(a0, a1, a2, y0, y1, y2)
@@ -100,7 +114,7 @@ def solve_I_plus_skew(a0, a1, a2, y0, y1, y2):
     return (y0 - c0 + ay * a0) / d, (y1 - c1 + ay * a1) / d, (y2 - c2 + ay * a2) / d
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def midpoint_terms(lat, h, v0, v1, v2, a0, a1, a2, T):
     """:func:`nav.sins.midpoint_terms` for one interval: (omega_in_n, g_cc, lat_mid, h_mid, v_mid)."""
     vm0 = v0 + a0 * 0.5 * T
@@ -177,7 +191,8 @@ def invert_pairs(lat, h, v_n, q_nb, a_prev, ts, dtheta, dv):
         for j in range(3):
             last[j] = (v_n[2 * m, j] - v_n[2 * m - 2, j]) / T
     else:
-        last[:] = a_prev
+        for j in range(3):  # (not last[:] = a_prev: an array assigned to a slice compiles
+            last[j] = a_prev[j]  # numba's shape-mismatch message, seconds on a cold cache)
     return last
 
 
@@ -365,3 +380,122 @@ def summary_errors(pos, vel, quat, pos_t, vel_t, quat_t, out):
         q = q_mult(quat_t[i, 0], quat_t[i, 1], quat_t[i, 2], quat_t[i, 3], quat[i, 0], -quat[i, 1], -quat[i, 2], -quat[i, 3])
         r0, r1, r2 = q_to_rv(q[0], q[1], q[2], q[3])
         out[i, 3] = math.degrees(math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+
+
+# --------------------------------------------------------------------------------------------
+# The first-run note: numba compiling flightnav's kernels (cold cache)
+# --------------------------------------------------------------------------------------------
+
+#: Rough time the first run of a command spends compiling the kernels it calls, s, on 2 cores
+#: (``bench/first_run.py``; a loaded machine takes longer).
+COMPILE_ESTIMATE_S = {"run": 4, "replay": 6, "fly": 7}
+#: Environment variable that arms the note in the worker processes a command spawns
+#: (``replay --runs N``): ``SECONDS:TOKEN``; whichever process compiles first creates the
+#: file TOKEN and prints the note, the others stay silent.
+COMPILE_NOTE_ENV = "FLIGHTNAV_COMPILE_NOTE"
+#: Modules whose compiles the note is about (numba's own helpers compile inside them).
+_OWN_MODULES = ("nav.", "flightmodel.", "app.")
+
+
+def compile_note_text(estimate_s) -> str:
+    """The one line printed when a command starts compiling kernels (:func:`first_compile_note`)."""
+    about = f", about {estimate_s:g} s" if estimate_s else ""
+    return f"flightnav: compiling the simulation and navigation kernels for this machine (first run only{about})..."
+
+
+try:
+    from numba.core.event import Listener as _Listener
+except ImportError:  # pragma: no cover - numba without its event API: no note
+    _Listener = object
+
+
+class _CompileNote(_Listener):
+    """numba event listener: prints :func:`compile_note_text` at the first compile of one of
+    flightnav's kernels in this process. numba raises ``numba:compile`` only on a cache miss
+    (a kernel loaded from the cache raises nothing), so nothing is printed on a warm cache."""
+
+    def __init__(self, estimate_s, token: str | None):
+        self.estimate_s = estimate_s
+        self.token = token
+        self.done = False
+
+    def on_start(self, event) -> None:
+        if self.done:
+            return
+        data = event.data if isinstance(event.data, dict) else {}
+        module = getattr(getattr(data.get("dispatcher"), "py_func", None), "__module__", "") or ""
+        if not module.startswith(_OWN_MODULES):
+            return
+        self.done = True
+        if self.token:  # one note for the command and all its workers
+            try:
+                os.close(os.open(self.token, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+            except FileExistsError:
+                return
+            except OSError:
+                pass
+        stream = sys.stderr
+        try:  # on a terminal, over a progress line that may be showing
+            tty = hasattr(stream, "isatty") and stream.isatty()
+            stream.write(("\r\x1b[K" if tty else "") + compile_note_text(self.estimate_s) + "\n")
+            stream.flush()
+        except (OSError, ValueError):  # stderr closed: a note only
+            pass
+
+    def on_end(self, event) -> None:
+        pass
+
+
+def _register(listener) -> bool:
+    try:
+        from numba.core import event
+
+        event.register("numba:compile", listener)
+        return True
+    except Exception:  # pragma: no cover - a note only
+        return False
+
+
+@contextlib.contextmanager
+def first_compile_note(command: str):
+    """While a command runs: print one line on stderr when it starts compiling kernels that
+    are not in numba's cache (the first run on a machine, or after the sources changed), and
+    nothing on later runs. Worker processes it spawns inherit the note through
+    :data:`COMPILE_NOTE_ENV` and print it only if nobody has yet."""
+    estimate = COMPILE_ESTIMATE_S.get(command)
+    token = os.path.join(tempfile.gettempdir(), f"flightnav-compiling-{os.getpid()}-{uuid.uuid4().hex[:12]}")
+    listener = _CompileNote(estimate, token)
+    registered = _register(listener)
+    previous = os.environ.get(COMPILE_NOTE_ENV)
+    os.environ[COMPILE_NOTE_ENV] = f"{estimate or 0}:{token}"
+    try:
+        yield listener
+    finally:
+        if previous is None:
+            os.environ.pop(COMPILE_NOTE_ENV, None)
+        else:
+            os.environ[COMPILE_NOTE_ENV] = previous
+        if registered:
+            from numba.core import event
+
+            with contextlib.suppress(Exception):
+                event.unregister("numba:compile", listener)
+        with contextlib.suppress(OSError):
+            os.unlink(token)
+
+
+def _arm_from_environment() -> None:
+    """In a worker process of a command (:data:`COMPILE_NOTE_ENV` set): arm the note."""
+    value = os.environ.get(COMPILE_NOTE_ENV)
+    if not value or ":" not in value:
+        return
+    seconds, token = value.split(":", 1)
+    try:
+        estimate = float(seconds) or None
+    except ValueError:
+        estimate = None
+    if token and os.path.isabs(token):
+        _register(_CompileNote(estimate, token))
+
+
+_arm_from_environment()

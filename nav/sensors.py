@@ -411,6 +411,9 @@ def _load(cls, kind: str, name_or_path, base_dir):
     except tomllib.TOMLDecodeError as exc:
         msg = " ".join(str(exc).split())
         raise SensorSpecError(f"{source}: TOML syntax error: {msg}") from None
+    except UnicodeDecodeError as exc:
+        raise SensorSpecError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files must be UTF-8: "
+                              "save it as UTF-8") from None
     except OSError as exc:
         raise SensorSpecError(f"{source}: cannot read: {exc.strerror}") from None
     spec = cls.from_mapping(data, source=source, name=path.stem)

@@ -22,7 +22,7 @@ def run(*args, cwd=None, timeout=300):
 
 def one_line_error(p):
     assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
-    err = p.stderr.strip()
+    err = without_compile_note(p.stderr)
     assert err and "\n" not in err and "Traceback" not in err, err
     return err
 
@@ -132,6 +132,7 @@ sc = load_scenario("level")
 def progress(loop):
     print(f"t={loop.released_duration_s:.3f}", flush=True)
 import app.run as R
+from clitools import without_compile_note
 R.Progress.__call__ = lambda self, loop: progress(loop)
 fly_scenario(sc, Path(sys.argv[1]), progress=True)
 """

@@ -18,6 +18,7 @@ import pytest
 
 from app import flightfile as ff
 from app.flightfile import (
+from clitools import without_compile_note
     FORMAT,
     FORMAT_VERSION,
     BackgroundFlightWriter,
@@ -890,7 +891,7 @@ def test_recover_refuses_a_truncated_part_at_once(tmp_path):
     part.write_bytes(data[: len(data) // 2])
     p = subprocess.run([sys.executable, "-m", "app.cli", "recover", str(part)], cwd=ROOT, capture_output=True,
                        text=True, timeout=60)  # a guard only: the refusal takes a fraction of a second
-    err = p.stderr.strip()
+    err = without_compile_note(p.stderr)
     assert p.returncode == 2 and err and "\n" not in err and "Traceback" not in err, (p.returncode, p.stderr)
     assert "truncated" in err and str(part) in err, err
     assert not (tmp_path / "f.h5").exists() and not (tmp_path / "f.h5.tmp").exists()

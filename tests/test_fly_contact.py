@@ -15,6 +15,7 @@ from app.flightfile import info, open_flight
 from app.hud import Hud, load_factor_over
 from app.live import FlyOptions, FlySession, display_problem
 from flightmodel.aircraft import ENVELOPES, OVER_G_SUSTAIN_S, ULTIMATE_FACTOR
+from clitools import without_compile_note
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = "script:" + str(ROOT / "assets" / "scenarios" / "maneuvers-short.toml")
@@ -39,7 +40,7 @@ def test_fly_without_a_display_stops_with_one_line_naming_no_window(tmp_path):
     env["JSBSIM_DEBUG"] = "0"
     p = subprocess.run([sys.executable, "-m", "app.cli", "fly", "--no-viewer", "--duration", "2", "-o", str(out)],
                        check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
-    err = p.stderr.strip()
+    err = without_compile_note(p.stderr)
     assert p.returncode == 2 and err.startswith("flightnav: error:") and "\n" not in err, (p.returncode, p.stderr)
     assert "--no-window" in err and "DISPLAY" in err and "Traceback" not in p.stderr
     assert list(tmp_path.iterdir()) == [], "nothing was started"

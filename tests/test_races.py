@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from clitools import without_compile_note
 
 ROOT = Path(__file__).resolve().parents[1]
 FLIGHTNAV = [sys.executable, "-m", "app.cli"]
@@ -30,7 +31,7 @@ def flightnav(*args, timeout=120):
 
 def one_line_error(p) -> str:
     assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
-    err = p.stderr.strip()
+    err = without_compile_note(p.stderr)
     assert err and "\n" not in err and "Traceback" not in err, err
     return err
 
@@ -131,7 +132,7 @@ def test_a_file_appearing_at_the_output_while_flying_is_not_overwritten(tmp_path
     out.write_text("someone else's file")  # appears while the run flies
     stdout, stderr = f.terminate()
     saved = tmp_path / "race-2.h5"
-    err = stderr.strip()
+    err = without_compile_note(stderr)
     assert f.proc.returncode == 2 and "\n" not in err and "Traceback" not in err, (stdout, stderr)
     assert str(out) in err and str(saved) in err and "not overwritten" in err, err
     assert out.read_text() == "someone else's file"

@@ -13,6 +13,7 @@ import app.replay as R
 from app.run import fly_scenario
 from app.scenario import load_scenario
 from nav import metrics
+from clitools import without_compile_note
 
 ROOT = Path(__file__).resolve().parents[1]
 ARCSEC_DEG = 1.0 / 3600.0
@@ -127,7 +128,7 @@ def test_cli_writes_summary_and_report(maneuvering, tmp_path):
 def test_cli_bad_options_get_one_line(maneuvering, args, needle):
     p = cli("replay", maneuvering, *args, "--quiet")
     assert p.returncode == 2, (p.returncode, p.stderr)
-    err = p.stderr.strip()
+    err = without_compile_note(p.stderr)
     assert "\n" not in err and "Traceback" not in err and needle in err, err
 
 
@@ -138,7 +139,7 @@ def test_cli_bad_flight_files_get_one_line(tmp_path):
         if target.name.endswith(".part"):
             target.write_bytes(b"partial")
         p = cli("replay", target, *extra, "--quiet")
-        assert p.returncode == 2 and "\n" not in p.stderr.strip() and "Traceback" not in p.stderr, p.stderr
+        assert p.returncode == 2 and "\n" not in without_compile_note(p.stderr) and "Traceback" not in p.stderr, p.stderr
     assert "recover" in p.stderr  # the .part names the fix
 
 
@@ -146,7 +147,7 @@ def test_cli_bad_sensor_file_names_the_key(maneuvering, tmp_path):
     bad = tmp_path / "imu.toml"
     bad.write_text("gyro_bias_deg_h = 0.01\nwhatever = 3\n")
     p = cli("replay", maneuvering, "--imu", bad, "--quiet")
-    assert p.returncode == 2 and "whatever" in p.stderr and "\n" not in p.stderr.strip(), p.stderr
+    assert p.returncode == 2 and "whatever" in p.stderr and "\n" not in without_compile_note(p.stderr), p.stderr
 
 
 def test_summary_kernel_matches_the_numpy_metrics():

@@ -16,6 +16,7 @@ import app.replay as R
 from app import report as RP
 from app.run import SEED_STREAMS, derive_seeds, fly_scenario
 from app.scenario import load_scenario
+from clitools import without_compile_note
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,7 +76,7 @@ def test_cli_refuses_a_nan_in_one_line_and_writes_no_summary(copy, tmp_path):
     p = copy(edit)
     summary = tmp_path / "s.json"
     r = cli("replay", p, "--quiet", "--summary", summary)
-    err = r.stderr.strip()
+    err = without_compile_note(r.stderr)
     assert r.returncode == 2 and "\n" not in err and "Traceback" not in err, r.stderr
     assert "imu/dtheta_b row 2000 is NaN" in err
     assert not summary.exists()
@@ -175,7 +176,7 @@ def test_outage_past_the_flights_end_warns_and_the_replay_runs(flight):
 def test_cli_outage_warning_is_one_line_on_stderr(flight):
     r = cli("replay", flight, "--quiet", "--filter", "none", "--outage", "30:40")
     assert r.returncode == 0, r.stderr
-    assert r.stderr.strip() == ("flightnav: warning: --outage 30:40 starts at or after the flight's end (20 s): it removes "
+    assert without_compile_note(r.stderr) == ("flightnav: warning: --outage 30:40 starts at or after the flight's end (20 s): it removes "
                                 "no fix; give a START below 20")
 
 
@@ -252,7 +253,7 @@ def test_cli_checks_the_report_directory_before_replaying(flight, tmp_path):
     out.mkdir()
     (out / "notes.txt").write_text("keep me")
     r = cli("replay", flight, "--quiet", "--report", out)
-    err = r.stderr.strip()
+    err = without_compile_note(r.stderr)
     assert r.returncode == 2 and "\n" not in err and "holds no flightnav report" in err, r.stderr
     assert "replayed" not in r.stdout  # refused up front
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
