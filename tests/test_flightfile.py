@@ -18,7 +18,6 @@ import pytest
 
 from app import flightfile as ff
 from app.flightfile import (
-from clitools import without_compile_note
     FORMAT,
     FORMAT_VERSION,
     BackgroundFlightWriter,
@@ -28,6 +27,7 @@ from clitools import without_compile_note
     open_flight,
     recover,
 )
+from clitools import without_compile_note
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
