@@ -146,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_run(args) -> int:
-    from flightmodel.aircraft import AircraftError
+    from flightnav.flightmodel.aircraft import AircraftError
 
     from .flightfile import FlightFileError
     from .run import default_output, fly_scenario
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     args.argv = argv
     if args.version:
-        from flightmodel.aircraft import jsbsim_version
+        from flightnav.flightmodel.aircraft import jsbsim_version
 
         from .run import flightnav_version
 
@@ -366,7 +366,7 @@ def main(argv=None) -> int:
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios, "fly": _cmd_fly}[args.command]
     try:
         if args.command in ("run", "replay", "fly"):  # a line on stderr if numba compiles (nav.kernels)
-            from nav.kernels import first_compile_note
+            from flightnav.nav.kernels import first_compile_note
 
             with first_compile_note(args.command):
                 return handler(args)

@@ -1724,12 +1724,11 @@ class BackgroundFlightWriter(_WriterContext):
         run_id = os.urandom(16)
         self._lock = _WriteLock(self.path)
         ours, theirs = socket.socketpair()
-        root = str(pathlib.Path(__file__).resolve().parents[1])
         fd = theirs.fileno()
         # the signals are ignored first thing, before the imports: a group's SIGTERM may come at once
         code = (f"import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
-                f"signal.signal(signal.SIGTERM, signal.SIG_IGN); import sys; sys.path.insert(0, {root!r}); "
-                f"from app.flightfile import _child_entry; _child_entry({fd})")
+                f"signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                f"from {__name__} import _child_entry; _child_entry({fd})")
         fds = (fd,) if self._lock.fd < 0 else (fd, self._lock.fd)
         try:
             self._proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=fds, stdin=subprocess.DEVNULL)

@@ -43,7 +43,7 @@ frames, labels and fixed scales is drawn once per surface format and blitted; te
 rendered anti-aliased with pygame's default font and cached by string, size and colour
 (rotated ladder labels by whole degree too); the horizon is clipped to its area.
 
-``python -m app.hud OUT.png [WxH]`` saves :func:`sample_state` drawn headless (how
+``python -m flightnav.app.hud OUT.png [WxH]`` saves :func:`sample_state` drawn headless (how
 ``docs/images/hud.png`` is made).
 """
 
@@ -904,7 +904,7 @@ def sample_state() -> HudState:
 
 
 def main(argv=None) -> int:
-    """``python -m app.hud OUT.png [WxH]``: save :func:`sample_state` drawn headless (the docs screenshot)."""
+    """``python -m flightnav.app.hud OUT.png [WxH]``: save :func:`sample_state` drawn headless (the docs screenshot)."""
     import os
     import sys
 

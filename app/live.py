@@ -57,10 +57,10 @@ from typing import Callable
 
 import numpy as np
 
-from flightmodel.aircraft import Aircraft, AircraftError, LoadFactorWatch
-from nav import metrics
-from nav import sensors as S
-from nav.sins import Sins
+from flightnav.flightmodel.aircraft import Aircraft, AircraftError, LoadFactorWatch
+from flightnav.nav import metrics
+from flightnav.nav import sensors as S
+from flightnav.nav.sins import Sins
 
 from .loop import Block, FlightLoop
 from .replay import (  # noqa: F401  (outages_from_events: re-exported, part of this module's API)
@@ -456,7 +456,7 @@ class LiveNav:
 
     # -- the replay's construction and block step -----------------------------------------------
     def _start(self, tr: dict) -> None:
-        from nav.integration import SinsBdii
+        from flightnav.nav.integration import SinsBdii
 
         st = self.settings
         seeds = self.seeds
@@ -1105,7 +1105,7 @@ class FlySession:
             problem = display_problem()
             if problem is not None:
                 raise LiveError(problem)
-        import nav.integration  # noqa: F401  (imports scipy: ~1 s, before any clock runs)
+        import flightnav.nav.integration  # noqa: F401  (imports scipy: ~1 s, before any clock runs)
 
         from .scenario import ScenarioError, load_scenario
 
@@ -1143,7 +1143,7 @@ class FlySession:
                 self.log(f"flightnav: warning: --controls {options.controls} has no effect with --input script:FILE "
                          "(the script flies the controls): drop it, or fly with --input auto, joystick or keyboard; flying on")
         elif kind in ("auto", "joystick", "keyboard"):
-            from flightmodel.inputs import (
+            from flightnav.flightmodel.inputs import (
                 ControlsError,
                 make_live_input,
                 user_controls_file,
@@ -1488,7 +1488,7 @@ class FlySession:
         pygame.display.set_caption("flightnav fly")
         self.hud = Hud(BASE_SIZE)
         if self.input is None:  # a script flies: the keyboard still gives the commands
-            from flightmodel.inputs import make_live_input
+            from flightnav.flightmodel.inputs import make_live_input
 
             self.commands_input = make_live_input("keyboard")
         else:

@@ -19,8 +19,8 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from flightmodel.aircraft import NX, SAMPLE_PROPERTIES, Aircraft, AircraftState, Controls
-from flightmodel.imu import ImuSynthesizer
+from flightnav.flightmodel.aircraft import NX, SAMPLE_PROPERTIES, Aircraft, AircraftState, Controls
+from flightnav.flightmodel.imu import ImuSynthesizer
 
 #: Columns of a raw sample row (``flightmodel.aircraft.SAMPLE_PROPERTIES``).
 NCOL = len(SAMPLE_PROPERTIES)

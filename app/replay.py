@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from nav import metrics
-from nav import sensors as S
-from nav.sins import ALGORITHMS, BARO_TAU_S, VERTICAL_MODES, Sins
+from flightnav.nav import metrics
+from flightnav.nav import sensors as S
+from flightnav.nav.sins import ALGORITHMS, BARO_TAU_S, VERTICAL_MODES, Sins
 
 #: IMU rows per streamed block (even: SINS pairs never straddle blocks needlessly).
 BLOCK_ROWS = 1 << 18
@@ -493,7 +493,7 @@ def run_one(flight_path, settings: ReplaySettings, choice: dict, seed: tuple, pr
 
 
 def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) -> RunResult:
-    from nav.integration import SinsBdii, estimation_error
+    from flightnav.nav.integration import SinsBdii, estimation_error
 
     label, seeds = seed
     imu_spec, gnss_spec, baro_spec, init_spec = _load_specs(choice)
@@ -658,7 +658,7 @@ def _check_block(path, i0: int, arrays: dict, imu_hz: float) -> None:
 
 def _add_stats(stats: dict, pos, vel, quat, pos_t, vel_t, quat_t) -> None:
     """Add a block's errors at every SINS update to the streaming statistics (compiled)."""
-    from nav import kernels as K
+    from flightnav.nav import kernels as K
 
     out = np.empty((pos.shape[0], 4))
     c = np.ascontiguousarray
@@ -805,8 +805,8 @@ def check_report_dir(out_dir) -> None:
 
 
 def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
-    from nav import earth
-    from nav import errorstate as E
+    from flightnav.nav import earth
+    from flightnav.nav import errorstate as E
 
     from . import report
 

@@ -54,8 +54,8 @@ from matplotlib import ticker as mticker
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from nav import earth
-from nav.metrics import ARCSEC, SUMMARY_KEYS, NavError
+from flightnav.nav import earth
+from flightnav.nav.metrics import ARCSEC, SUMMARY_KEYS, NavError
 
 #: Output resolution, dots per inch (7 in wide figures -> 1260 px).
 DPI = 180
@@ -649,7 +649,7 @@ def filter_sigma(time_s, sigma, lat_rad, h_m=0.0) -> FilterSigma:
     -------
     FilterSigma
     """
-    from nav import errorstate as es
+    from flightnav.nav import errorstate as es
 
     t = np.asarray(time_s, dtype=float).ravel()
     sig = np.asarray(sigma, dtype=float)
@@ -1121,7 +1121,7 @@ def plot_monte_carlo(
         NEES panel over the full width with "x% of epochs inside the 95% band" written on it
         (x = :func:`nav.metrics.fraction_in_band` to one decimal).
     """
-    from nav.metrics import fraction_in_band
+    from flightnav.nav.metrics import fraction_in_band
 
     t = np.asarray(t, dtype=float).ravel()
     rms = np.asarray(rms_error, dtype=float)

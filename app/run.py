@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flightmodel.aircraft import Aircraft, jsbsim_version
-from flightmodel.imu import ImuSynthesizer
+from flightnav.flightmodel.aircraft import Aircraft, jsbsim_version
+from flightnav.flightmodel.imu import ImuSynthesizer
 
 from .loop import Block, FlightLoop
 
@@ -49,7 +49,7 @@ def default_output(scenario_name: str) -> Path:
 
 def make_source(scenario, seeds: dict[str, int]):
     """The input source a scenario's ``[pilot]`` section asks for."""
-    from flightmodel import pilot as P
+    from flightnav.flightmodel import pilot as P
 
     spec = scenario.pilot
     if spec.kind == "maneuvers":

@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightmodel.aircraft import InitialConditions
-from flightmodel.maneuvers import SCHEMA as MANEUVER_SCHEMA
-from flightmodel.maneuvers import Maneuver, parse_maneuver
+from flightnav.flightmodel.aircraft import InitialConditions
+from flightnav.flightmodel.maneuvers import SCHEMA as MANEUVER_SCHEMA
+from flightnav.flightmodel.maneuvers import Maneuver, parse_maneuver
 
 __all__ = [
     "ScenarioError",
@@ -201,7 +201,7 @@ class Scenario:
 
 def scenarios_dir() -> pathlib.Path:
     """Folder of the shipped scenarios (``assets/scenarios`` of the installed package)."""
-    import assets
+    from flightnav import assets
 
     return assets.path("scenarios")
 
@@ -429,7 +429,7 @@ def _check_aircraft(ctx, value, key="aircraft") -> str:
         ctx.fail(key, f"{value!r} is not an aircraft name; allowed: a JSBSim stock aircraft "
                       f"name (letters, digits, '_', '-', '.', '+'), e.g. {DEFAULT_AIRCRAFT}")
     try:  # jsbsim is imported only there; skip the check while it is unavailable
-        from flightmodel.aircraft import available_aircraft
+        from flightnav.flightmodel.aircraft import available_aircraft
 
         names = list(available_aircraft())
     except (ImportError, AttributeError):

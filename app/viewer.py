@@ -53,10 +53,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-import assets
-from nav import earth
-from nav import errorstate as ES
-from nav.attitude import dcm_to_q, q_mult
+from flightnav import assets
+from flightnav.nav import earth
+from flightnav.nav import errorstate as ES
+from flightnav.nav.attitude import dcm_to_q, q_mult
 
 __all__ = [
     "SOLUTIONS",
@@ -939,7 +939,7 @@ class Viewer:
 
 
 # --------------------------------------------------------------------------------------------
-# Demo and cost measurement: ``python -m app.viewer demo|bench``
+# Demo and cost measurement: ``python -m flightnav.app.viewer demo|bench``
 # --------------------------------------------------------------------------------------------
 
 
@@ -953,7 +953,7 @@ def synthetic_flight(duration_s: float = 120.0, rate_hz: float = 200.0, *, lat0_
     both), and at 1 Hz (``fix_*``, an outage from 40 % to 55 % of the flight, the sensor
     errors and innovations).
     """
-    from nav.attitude import euler_to_q
+    from flightnav.nav.attitude import euler_to_q
 
     rng = np.random.default_rng(seed)
     n = int(round(duration_s * rate_hz))
@@ -1058,7 +1058,7 @@ def feed(viewer: Viewer, f: Mapping[str, Any], block_s: float = 1.0, pair: int =
 def _main(argv=None) -> int:
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m app.viewer", description="Rerun viewer demo and cost measurement")
+    p = argparse.ArgumentParser(prog="python -m flightnav.app.viewer", description="Rerun viewer demo and cost measurement")
     p.add_argument("command", choices=("demo", "bench"))
     p.add_argument("rrd", nargs="?", default="viewer-demo.rrd", help="output .rrd (default viewer-demo.rrd)")
     p.add_argument("--duration", type=float, default=120.0, help="simulated seconds (default 120)")

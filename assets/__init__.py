@@ -5,7 +5,7 @@ checkout, an editable install (``pip install -e .``) and a regular install
 (``pip install .``; ``pyproject.toml`` lists them as package data). Use :func:`path`
 rather than building paths from ``__file__`` elsewhere::
 
-    from assets import path
+    from flightnav.assets import path
     path("scenarios", "paper.toml")
 
 Layout: ``scenarios/*.toml`` (flight scenarios, see ``docs/scenarios.md``),

@@ -34,7 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CHILD = "import sys; from app.cli import main; raise SystemExit(main(sys.argv[1:]))"
+CHILD = "import sys; from flightnav.app.cli import main; raise SystemExit(main(sys.argv[1:]))"
 NOTE = "flightnav: compiling"
 
 

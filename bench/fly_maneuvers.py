@@ -27,13 +27,12 @@ import tomllib
 from pathlib import Path
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from flightmodel.aircraft import Aircraft, InitialConditions  # noqa: E402
-from flightmodel.maneuvers import parse_maneuver  # noqa: E402
-from flightmodel.pilot import VirtualPilot  # noqa: E402
+from flightnav.flightmodel.aircraft import Aircraft, InitialConditions  # noqa: E402
+from flightnav.flightmodel.maneuvers import parse_maneuver  # noqa: E402
+from flightnav.flightmodel.pilot import VirtualPilot  # noqa: E402
 
 
 def pilot_seed(master: int) -> int:

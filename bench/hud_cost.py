@@ -27,11 +27,10 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import pygame  # noqa: E402
 
-from app.hud import Hud, HudState  # noqa: E402
+from flightnav.app.hud import Hud, HudState  # noqa: E402
 
 
 def state_at(i: int, fps: float, warning: bool, help_overlay: bool) -> HudState:

@@ -28,12 +28,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from app.flightfile import open_flight  # noqa: E402
-from nav import attitude as att  # noqa: E402
-from nav import earth  # noqa: E402
-from nav import kernels as K  # noqa: E402
+from flightnav.app.flightfile import open_flight  # noqa: E402
+from flightnav.nav import attitude as att  # noqa: E402
+from flightnav.nav import earth  # noqa: E402
+from flightnav.nav import kernels as K  # noqa: E402
 
 ARCSEC = math.pi / 180 / 3600
 

@@ -35,7 +35,6 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 SCRIPT = "script:" + str(ROOT / "assets" / "scenarios" / "maneuvers-short.toml")
 
@@ -46,7 +45,7 @@ def _child_cpu() -> float:
 
 
 def cpu_run(duration: float, rrd: bool, tmp: Path) -> dict:
-    from app.live import FlyOptions, FlySession
+    from flightnav.app.live import FlyOptions, FlySession
 
     out = tmp / f"cost-{'rrd' if rrd else 'norrd'}.h5"
     opts = FlyOptions(input=SCRIPT, window=False, viewer=False, rrd=(tmp / "cost.rrd") if rrd else None,
@@ -67,9 +66,9 @@ def cpu_run(duration: float, rrd: bool, tmp: Path) -> dict:
 
 
 def baseline_run(duration: float, tmp: Path) -> dict:
-    from app.live import BLOCK_S
-    from app.run import fly_scenario
-    from app.scenario import load_scenario
+    from flightnav.app.live import BLOCK_S
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
 
     sc = load_scenario(SCRIPT[len("script:"):]).with_overrides(duration_s=duration)
     ch0 = _child_cpu()
@@ -80,7 +79,7 @@ def baseline_run(duration: float, tmp: Path) -> dict:
 
 
 def realtime_run(seconds: float, rrd: bool, tmp: Path) -> dict:
-    from app.live import FlyOptions, FlySession
+    from flightnav.app.live import FlyOptions, FlySession
 
     opts = FlyOptions(input=SCRIPT, window=False, viewer=False, rrd=(tmp / "rt.rrd") if rrd else None,
                       duration_s=seconds, realtime=True, output=tmp / "rt.h5")
@@ -103,7 +102,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     rrd = not a.no_rrd
     try:
-        import app.viewer  # noqa: F401
+        import flightnav.app.viewer  # noqa: F401
     except Exception as exc:  # rerun missing: measure without it
         print(f"no viewer ({exc}); measuring without Rerun logging")
         rrd = False

@@ -40,12 +40,11 @@ from pathlib import Path
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from flightmodel.aircraft import Aircraft  # noqa: E402
-from flightmodel.pilot import HandsOff, VirtualPilot  # noqa: E402
+from flightnav.flightmodel.aircraft import Aircraft  # noqa: E402
+from flightnav.flightmodel.pilot import HandsOff, VirtualPilot  # noqa: E402
 
 SCENARIO = "paper"
 SIM_HZ = 200
@@ -57,8 +56,6 @@ def load_class(spec: str):
     """``FILE[:CLASS]`` -> the class (``VirtualPilot`` by default), the file loaded as a module."""
     path, _, cls = spec.partition(":")
     path = Path(path).resolve()
-    if path.parent.name == "tests" and str(path.parent.parent) not in sys.path:
-        sys.path.insert(0, str(path.parent.parent))
     mod_spec = importlib.util.spec_from_file_location(f"_baseline_{abs(hash(str(path)))}", path)
     mod = importlib.util.module_from_spec(mod_spec)
     sys.modules[mod_spec.name] = mod
@@ -67,13 +64,13 @@ def load_class(spec: str):
 
 
 def scenario(duration_s: float):
-    from app.scenario import load_scenario
+    from flightnav.app.scenario import load_scenario
 
     return load_scenario(SCENARIO).with_overrides(duration_s=duration_s)
 
 
 def pilot_seed() -> int:
-    from app.run import derive_seeds
+    from flightnav.app.run import derive_seeds
 
     return derive_seeds(scenario(1.0).seed)["pilot"]
 
@@ -139,7 +136,7 @@ def hot_cost(cls, sc, trim, states) -> float:
 
 def loop_ratios(sc, duration_s: float, sources: dict) -> dict:
     """FlightLoop CPU time over bare ``fdm.run()`` for each source factory (one run each)."""
-    from app.loop import FlightLoop
+    from flightnav.app.loop import FlightLoop
 
     clock = time.process_time
     ac = new_aircraft(sc)

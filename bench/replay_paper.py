@@ -30,12 +30,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 
 
 def _fly(out: Path, duration: float | None) -> Path:
-    cmd = [sys.executable, "-m", "app.cli", "run", "paper", "-o", str(out), "--quiet", "--force"]
+    cmd = [sys.executable, "-m", "flightnav.app.cli", "run", "paper", "-o", str(out), "--quiet", "--force"]
     if duration:
         cmd += ["--duration", str(duration)]
     subprocess.run(cmd, cwd=ROOT, check=True)
@@ -55,8 +54,8 @@ def main() -> None:
         flight = args.flight or _fly(Path(tmp) / "paper5h.h5", None)
         mc_flight = args.mc_flight or _fly(Path(tmp) / "paper30.h5", 1800)
         t0 = time.perf_counter()
-        import app.replay as R  # noqa: E402  (start-up: imports, filterpy, numba caches)
-        import nav.integration  # noqa: F401,E402
+        import flightnav.app.replay as R  # noqa: E402  (start-up: imports, filterpy, numba caches)
+        import flightnav.nav.integration  # noqa: F401,E402
 
         R.replay(mc_flight, R.ReplaySettings(imu="ideal"))  # loads every compiled kernel
         startup = time.perf_counter() - t0
@@ -69,8 +68,8 @@ def main() -> None:
         ep = res.runs[0].ep
         hour = 3600.0
         t_ep = ep["t"]
-        from nav import errorstate as E
-        from nav import earth
+        from flightnav.nav import errorstate as E
+        from flightnav.nav import earth
         import numpy as np
 
         R_M, R_N = earth.radii(res.lat_rad)

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
 import json, resource, sys, time
-from app.cli import main
+from flightnav.app.cli import main
 t0 = time.perf_counter()
 rc = main(["run", sys.argv[1], "-o", sys.argv[2], "--duration", sys.argv[3], "--quiet", "--force"])
 wall = time.perf_counter() - t0
@@ -43,10 +43,10 @@ print("BENCH " + json.dumps({"rc": rc, "wall_s": wall, "rss_main_mb": self_kb / 
 
 LOOP_ONLY = r"""
 import json, resource, sys, time
-from app.scenario import load_scenario
-from app.run import derive_seeds, make_source
-from app.loop import FlightLoop
-from flightmodel.aircraft import Aircraft
+from flightnav.app.scenario import load_scenario
+from flightnav.app.run import derive_seeds, make_source
+from flightnav.app.loop import FlightLoop
+from flightnav.flightmodel.aircraft import Aircraft
 sc = load_scenario(sys.argv[1]).with_overrides(duration_s=float(sys.argv[2]))
 ac = Aircraft(sc.aircraft, sc.rates.sim_hz)
 ac.initialize(sc.initial, trim=sc.trim, freeze_fuel=sc.freeze_fuel)
@@ -58,8 +58,8 @@ print("BENCH " + json.dumps({"wall_s": time.perf_counter() - t0}))
 
 BARE = r"""
 import json, math, sys, time
-from app.scenario import load_scenario
-from flightmodel.aircraft import Aircraft
+from flightnav.app.scenario import load_scenario
+from flightnav.flightmodel.aircraft import Aircraft
 sc = load_scenario(sys.argv[1]).with_overrides(duration_s=float(sys.argv[2]))
 ac = Aircraft(sc.aircraft, sc.rates.sim_hz)
 ac.initialize(sc.initial, trim=sc.trim, freeze_fuel=sc.freeze_fuel)
@@ -87,8 +87,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = ap.parse_args()
-    sys.path.insert(0, str(ROOT))
-    from app.scenario import load_scenario
+    from flightnav.app.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     duration = args.duration or sc.duration_s

@@ -24,15 +24,14 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from nav import sensors as S  # noqa: E402
-from nav.sins import Sins  # noqa: E402
+from flightnav.nav import sensors as S  # noqa: E402
+from flightnav.nav.sins import Sins  # noqa: E402
 
 
 def _record(path: Path | None, n: int):
     if path is not None:
-        from app.flightfile import open_flight
+        from flightnav.app.flightfile import open_flight
 
         with open_flight(path) as f:
             dth, dv = f["imu/dtheta_b"], f["imu/dv_b"]
@@ -84,7 +83,7 @@ def main() -> None:
         "imu_errors_paper_s": _time(lambda: S.ImuErrors(S.load_imu_spec("paper"), ts, 1).apply(dth, dv), args.repeat),
     }
     if args.flight is not None:
-        from app.replay import ReplaySettings, replay
+        from flightnav.app.replay import ReplaySettings, replay
 
         res["replay_whole_s"] = _time(lambda: replay(args.flight, ReplaySettings()), max(1, args.repeat // 2))
     res["ns_per_sample_sins"] = res["sins_two_sample_baro_s"] / n * 1e9

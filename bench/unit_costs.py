@@ -45,7 +45,6 @@ from pathlib import Path
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 VIEWER_TARGET_S_PER_SIM_S = 0.05
 PILOT_TARGET_S_PER_CALL = 10e-6
@@ -53,7 +52,7 @@ FILTER_TARGET_S_PER_5H = 10.0
 FIVE_HOURS_S = 5 * 3600.0
 
 def viewer_cost(repeat: int, duration_s: float = 120.0, rate_hz: float = 200.0) -> dict:
-    from app import viewer as V
+    from flightnav.app import viewer as V
 
     f = V.synthetic_flight(duration_s, rate_hz)
     cpu = []
@@ -77,7 +76,7 @@ def viewer_cost(repeat: int, duration_s: float = 120.0, rate_hz: float = 200.0) 
 
 def _fake_state(t: float, **kw):
     """A level C172-like state at 55 m/s (tests/test_pilot.py's ``fake_state``)."""
-    from flightmodel.aircraft import AircraftState
+    from flightnav.flightmodel.aircraft import AircraftState
 
     base = dict(
         t_s=t, lat_rad=0.5, lon_rad=-1.6, h_m=1000.0, v_n=(0.0, 55.0, 0.0), roll_rad=0.0, pitch_rad=0.004,
@@ -88,9 +87,9 @@ def _fake_state(t: float, **kw):
     return AircraftState(**base)
 
 def pilot_cost(repeat: int, calls: int = 500) -> dict:
-    from flightmodel.aircraft import Controls
-    from flightmodel.maneuvers import parse_maneuver
-    from flightmodel.pilot import VirtualPilot
+    from flightnav.flightmodel.aircraft import Controls
+    from flightnav.flightmodel.maneuvers import parse_maneuver
+    from flightnav.flightmodel.pilot import VirtualPilot
 
     trim = Controls(0.0, 0.0, 0.0, 0.7)
     src = VirtualPilot([parse_maneuver({"type": "wobble", "duration_s": 1e6})], tremor=0.01)
@@ -115,7 +114,7 @@ def pilot_cost(repeat: int, calls: int = 500) -> dict:
                      f"target < {PILOT_TARGET_S_PER_CALL * 1e6:g} us: {'met' if ok else 'NOT met'}")}
 
 def _fly_paper(out: Path, duration_s: float) -> Path:
-    cmd = [sys.executable, "-m", "app.cli", "run", "paper", "-o", str(out), "--quiet", "--force"]
+    cmd = [sys.executable, "-m", "flightnav.app.cli", "run", "paper", "-o", str(out), "--quiet", "--force"]
     if duration_s < FIVE_HOURS_S:
         cmd += ["--duration", f"{duration_s:g}"]
     print(f"flying the paper scenario ({duration_s:g} s) for the filter ...", flush=True)
@@ -124,9 +123,9 @@ def _fly_paper(out: Path, duration_s: float) -> Path:
 
 def _filter_once(flight: Path, warm_rows: int | None = None) -> tuple[float, float, float, int]:
     """(wall s, CPU s, flight s, updates) of SinsBdii.run over the flight (or its first ``warm_rows``)."""
-    from app.flightfile import open_flight
-    from nav import sensors as S
-    from nav.integration import SinsBdii
+    from flightnav.app.flightfile import open_flight
+    from flightnav.nav import sensors as S
+    from flightnav.nav.integration import SinsBdii
 
     imu_spec, gnss_spec = S.load_imu_spec("paper"), S.load_gnss_spec("paper")
     init_spec = S.load_initial_spec("paper")

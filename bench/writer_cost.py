@@ -11,12 +11,11 @@ then a non-blocking ``flush`` per block, with the parent busy for ``--pace-ms`` 
 * total: parent + child, what the writer takes from the two vCPUs JSBSim shares;
 * in-process: ``FlightWriter`` (no child), CPU inside ``append`` + ``flush`` + ``close``.
 
-Each run is a fresh subprocess. ``--old FILE`` measures another ``app/flightfile.py`` too (for
-instance the one before a change: ``git show HEAD~1:app/flightfile.py > /tmp/old.py``),
-alternating with this tree's, and prints the ratio::
+Each run is a fresh subprocess of the installed flightnav. To compare two versions, run the
+script from each version's own environment on the same ``--source`` file, alternating::
 
     python bench/writer_cost.py                          # flies 1800 s of the paper flight first
-    python bench/writer_cost.py --source flight.h5 --blocks 1800 --repeat 5 --old /tmp/old.py
+    python bench/writer_cost.py --source flight.h5 --blocks 1800 --repeat 5
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import statistics
 import subprocess
 import sys
@@ -33,16 +31,13 @@ from pathlib import Path
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 
-ROOT = Path(__file__).resolve().parents[1]
 
 WORKER = r"""
 import json, os, resource, sys, time
-sys.path.insert(0, sys.argv[1])
 import numpy as np
-from app import flightfile as ff
+from flightnav.app import flightfile as ff
 
-source, out_dir, mode, nblocks, pace_ms = sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]), float(sys.argv[6])
-assert ff.__file__.startswith(sys.argv[1]), ff.__file__
+source, out_dir, mode, nblocks, pace_ms = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), float(sys.argv[5])
 
 import h5py
 with h5py.File(source, "r") as f:
@@ -108,26 +103,16 @@ print("BENCH " + json.dumps({"parent_s": parent, "open_s": c_open, "close_s": c_
 
 def _fly(seconds: int, out: Path) -> None:
     """Fly the paper scenario for ``seconds`` s into ``out`` (in-process writer)."""
-    sys.path.insert(0, str(ROOT))
-    from app.run import fly_scenario
-    from app.scenario import load_scenario
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
 
     sc = load_scenario("paper").with_overrides(duration_s=float(seconds))
     fly_scenario(sc, out, progress=False, background_writer=False)
 
 
-def _root_of(old: Path, tmp: Path) -> Path:
-    """A module root whose ``app/flightfile.py`` is ``old`` (the child imports it from there)."""
-    root = tmp / "old_root"
-    (root / "app").mkdir(parents=True, exist_ok=True)
-    (root / "app" / "__init__.py").write_text("")
-    shutil.copy(old, root / "app" / "flightfile.py")
-    return root
-
-
-def _run(root: Path, source: Path, out_dir: Path, mode: str, blocks: int, pace_ms: float) -> dict:
+def _run(source: Path, out_dir: Path, mode: str, blocks: int, pace_ms: float) -> dict:
     env = dict(os.environ, PYTHONPATH="")
-    p = subprocess.run([sys.executable, "-c", WORKER, str(root), str(source), str(out_dir), mode, str(blocks), str(pace_ms)],
+    p = subprocess.run([sys.executable, "-c", WORKER, str(source), str(out_dir), mode, str(blocks), str(pace_ms)],
                        capture_output=True, text=True, env=env, cwd=out_dir)
     for line in p.stdout.splitlines():
         if line.startswith("BENCH "):
@@ -141,7 +126,6 @@ def main(argv=None) -> int:
     ap.add_argument("--blocks", type=int, default=1800, help="seconds of flight to replay (default 1800)")
     ap.add_argument("--repeat", type=int, default=5, help="runs per variant; medians are reported (default 5)")
     ap.add_argument("--pace-ms", type=float, default=2.5, help="busy parent time between blocks (default 2.5 ms)")
-    ap.add_argument("--old", type=Path, help="another app/flightfile.py to measure alongside this tree's")
     ap.add_argument("--no-inprocess", action="store_true", help="skip the FlightWriter (in-process) runs")
     ap.add_argument("--json", action="store_true", help="print the medians as JSON too")
     args = ap.parse_args(argv)
@@ -153,17 +137,15 @@ def main(argv=None) -> int:
             source = tmp / "source.h5"
             print(f"flying {args.blocks} s of the paper scenario for the blocks...", file=sys.stderr)
             _fly(args.blocks, source)
-        variants = {"new": ROOT}
-        if args.old is not None:
-            variants = {"old": _root_of(args.old, tmp), "new": ROOT}
+        variants = ("new",)
         modes = ["background"] + ([] if args.no_inprocess else ["inprocess"])
         raw: dict = {(v, m, k): [] for v in variants for m in modes for k in ("full", "empty")}
         for r in range(args.repeat):
             for m in modes:
-                for v, root in variants.items():  # alternate the variants within each repeat
-                    raw[(v, m, "full")].append(_run(root, source, tmp, m, args.blocks, args.pace_ms))
+                for v in variants:
+                    raw[(v, m, "full")].append(_run(source, tmp, m, args.blocks, args.pace_ms))
                     if m == "background":
-                        raw[(v, m, "empty")].append(_run(root, source, tmp, m, 0, 0.0))
+                        raw[(v, m, "empty")].append(_run(source, tmp, m, 0, 0.0))
             print(f"repeat {r + 1}/{args.repeat} done", file=sys.stderr)
 
         med = statistics.median
@@ -193,11 +175,6 @@ def main(argv=None) -> int:
             if "inprocess_us" in res:
                 line += f";  in-process {res['inprocess_us']:6.1f} us"
             print(line)
-        if "old" in results:
-            o, nw = results["old"], results["new"]
-            ratios = {k: o[k] / nw[k] for k in ("parent_us", "child_us", "total_us", "inprocess_us") if k in o and nw[k] > 0}
-            print("  old/new: " + ", ".join(f"{k[:-3]} {r:.2f}x" for k, r in ratios.items()))
-            results["old_over_new"] = ratios
         if args.json:
             print(json.dumps(results))
     return 0

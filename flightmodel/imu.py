@@ -41,10 +41,10 @@ import math
 import numpy as np
 from numba import njit
 
-from nav import attitude as att
-from nav import earth
-from nav import kernels as K
-from nav.sins import midpoint_terms
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
+from flightnav.nav import kernels as K
+from flightnav.nav.sins import midpoint_terms
 
 from .aircraft import ALT_FT, FT, G0, LAT, LON, NX, NY, NZ, P, PHI, PSI, Q, R, THETA, VD_FPS, VE_FPS, VN_FPS
 

@@ -82,7 +82,7 @@ Configuration
 overrides it key by key; see ``docs/controls.md`` for the format. Unknown keys and bad
 values raise :class:`ControlsError` with a one-line message naming the file and the key.
 
-``python -m flightmodel.inputs`` lists the connected joysticks and the mapping each gets;
+``python -m flightnav.flightmodel.inputs`` lists the connected joysticks and the mapping each gets;
 ``--watch S`` prints their raw axes and the controls they give for S seconds.
 """
 
@@ -98,8 +98,8 @@ from typing import Iterable, NamedTuple, Sequence
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
 
-from flightmodel.aircraft import AircraftState, Controls  # noqa: E402
-from flightmodel.pilot import InputSource  # noqa: E402
+from flightnav.flightmodel.aircraft import AircraftState, Controls  # noqa: E402
+from flightnav.flightmodel.pilot import InputSource  # noqa: E402
 
 __all__ = [
     # records
@@ -495,7 +495,7 @@ _MAX_HAT = 15
 
 def shipped_controls_file() -> pathlib.Path:
     """``assets/controls.toml``."""
-    from assets import path
+    from flightnav.assets import path
 
     return path("controls.toml")
 
@@ -1362,7 +1362,7 @@ def make_live_input(kind: str = "auto", config: ControlsConfig | None = None, us
 
 
 # ------------------------------------------------------------------------------------------
-# python -m flightmodel.inputs: list joysticks, watch their axes
+# python -m flightnav.flightmodel.inputs: list joysticks, watch their axes
 # ------------------------------------------------------------------------------------------
 class _Clock(NamedTuple):
     t_s: float
@@ -1373,7 +1373,7 @@ def _main(argv=None) -> int:
     import sys
     import time
 
-    ap = argparse.ArgumentParser(prog="python -m flightmodel.inputs",
+    ap = argparse.ArgumentParser(prog="python -m flightnav.flightmodel.inputs",
                                  description="List the joysticks and the mapping each gets; --watch shows their axes.")
     ap.add_argument("--controls", metavar="FILE", help="user controls file (default: ~/.config/flightnav/controls.toml if any)")
     ap.add_argument("--watch", type=float, metavar="S", default=0.0, help="print raw axes and controls for S seconds")

@@ -124,9 +124,9 @@ from typing import Sequence
 
 import numpy as np
 
-from flightmodel import _pilot_law as L
-from flightmodel.aircraft import AircraftState, Controls
-from flightmodel.maneuvers import _KEYS, SCHEMA, Maneuver
+from flightnav.flightmodel import _pilot_law as L
+from flightnav.flightmodel.aircraft import AircraftState, Controls
+from flightnav.flightmodel.maneuvers import _KEYS, SCHEMA, Maneuver
 
 __all__ = [
     "InputSource",

@@ -394,7 +394,7 @@ COMPILE_ESTIMATE_S = {"run": 4, "replay": 6, "fly": 7}
 #: file TOKEN and prints the note, the others stay silent.
 COMPILE_NOTE_ENV = "FLIGHTNAV_COMPILE_NOTE"
 #: Modules whose compiles the note is about (numba's own helpers compile inside them).
-_OWN_MODULES = ("nav.", "flightmodel.", "app.")
+_OWN_MODULES = ("flightnav.",)
 
 
 def compile_note_text(estimate_s) -> str:

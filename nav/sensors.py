@@ -370,7 +370,7 @@ _KINDS = ("imu", "gnss", "baro", "initial")
 
 
 def _preset_dir(kind: str) -> pathlib.Path:
-    from assets import path as asset_path
+    from flightnav.assets import path as asset_path
 
     return asset_path("sensors", kind)
 

@@ -10,8 +10,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 @pytest.fixture(scope="session")
 def maneuvers_short_flight(tmp_path_factory):
     """The 10-minute maneuvering flight (``maneuvers-short``, every maneuver type), flown once per session."""
-    from app.run import fly_scenario
-    from app.scenario import load_scenario
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("maneuvers-short") / "maneuvers-short.h5"
     path, end, _ = fly_scenario(load_scenario("maneuvers-short"), out, progress=False, background_writer=False)

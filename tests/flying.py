@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from app.loop import FlightLoop
-from flightmodel.aircraft import Aircraft, Controls, InitialConditions
+from flightnav.app.loop import FlightLoop
+from flightnav.flightmodel.aircraft import Aircraft, Controls, InitialConditions
 
 PAPER_IC = InitialConditions(math.radians(29.0), math.radians(-95.0), 1000.0, math.radians(321.0), 55.0)
 

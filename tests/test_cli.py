@@ -11,8 +11,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from clitools import without_compile_note
 
-FLIGHTNAV = [sys.executable, "-m", "app.cli"]
+FLIGHTNAV = [sys.executable, "-m", "flightnav.app.cli"]
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -126,13 +127,12 @@ def test_bad_files(tmp_path, flights):
 KILLER = r"""
 import sys
 from pathlib import Path
-from app.scenario import load_scenario
-from app.run import fly_scenario
+from flightnav.app.scenario import load_scenario
+from flightnav.app.run import fly_scenario
 sc = load_scenario("level")
 def progress(loop):
     print(f"t={loop.released_duration_s:.3f}", flush=True)
-import app.run as R
-from clitools import without_compile_note
+import flightnav.app.run as R
 R.Progress.__call__ = lambda self, loop: progress(loop)
 fly_scenario(sc, Path(sys.argv[1]), progress=True)
 """
@@ -179,7 +179,7 @@ def test_sigkill_mid_flight_is_recovered(tmp_path, group):
 
 def _main(capsys, *args):
     """``flightnav ARGS`` in this process: (exit status, stdout, stderr)."""
-    from app import cli
+    from flightnav.app import cli
 
     try:
         code = cli.main([str(a) for a in args])
@@ -199,7 +199,7 @@ def test_an_unknown_option_points_to_the_subcommands_help(capsys):
 
 
 def test_seeds_are_int64(capsys, tmp_path):
-    from app.cli import build_parser
+    from flightnav.app.cli import build_parser
 
     assert build_parser().parse_args(["run", "level", "--seed", str(2**63 - 1)]).seed == 2**63 - 1
     for command in (["run", "level"], ["fly"], ["replay", "x.h5"]):
@@ -218,7 +218,7 @@ def test_files_that_are_not_utf8_are_one_line(tmp_path, flights):
     for args in (["run", bad, "-o", tmp_path / "x.h5"], ["replay", flights[0], "--imu", bad, "--quiet"]):
         err = one_line_error(run(*args))
         assert str(bad) in err and "UTF-8" in err, err
-    from flightmodel.inputs import ControlsError, load_controls
+    from flightnav.flightmodel.inputs import ControlsError, load_controls
 
     with pytest.raises(ControlsError, match="must be UTF-8") as e:
         load_controls(bad)
@@ -270,7 +270,7 @@ def test_a_duration_shorter_than_one_sins_update_is_refused_before_flying(tmp_pa
 
 
 def test_eta_comes_from_recent_progress():
-    from app.run import RecentRate
+    from flightnav.app.run import RecentRate
 
     r = RecentRate(window_s=20.0, min_span_s=2.0)
     assert r.eta_s(1000.0) is None

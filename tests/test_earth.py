@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-
-from nav import earth
+from flightnav.nav import earth
 
 
 def test_normal_gravity_equator_and_pole():

@@ -19,14 +19,13 @@ import math
 
 import numpy as np
 import pytest
+from flightnav.flightmodel.imu import invert_pairs
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
+from flightnav.nav import errorstate as E
+from flightnav.nav import kernels as K
+from flightnav.nav import sensors as S
 from scipy.linalg import expm
-
-from flightmodel.imu import invert_pairs
-from nav import attitude as att
-from nav import earth
-from nav import errorstate as E
-from nav import kernels as K
-from nav import sensors as S
 
 TS = 0.005  # 200 Hz
 DURATION = 1.0

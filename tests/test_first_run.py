@@ -12,8 +12,11 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from nav.kernels import COMPILE_ESTIMATE_S, COMPILE_NOTE_ENV, compile_note_text
+from flightnav.nav.kernels import (
+    COMPILE_ESTIMATE_S,
+    COMPILE_NOTE_ENV,
+    compile_note_text,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTE = "flightnav: compiling"
@@ -21,8 +24,8 @@ NOTE = "flightnav: compiling"
 # Two small kernels under the command line's note (what run/replay/fly do around their work)
 SMALL = """
 import numpy as np
-from nav.kernels import first_compile_note
-from nav.errorstate import _mm3, _skew
+from flightnav.nav.kernels import first_compile_note
+from flightnav.nav.errorstate import _mm3, _skew
 with first_compile_note("replay"):
     _skew(np.zeros(3))
     _mm3(np.eye(3), np.eye(3))
@@ -32,8 +35,8 @@ print("done")
 # A worker process of a command: armed by the environment alone (nav.kernels at import)
 WORKER = """
 import numpy as np
-import nav.kernels
-from nav.errorstate import _skew
+import flightnav.nav.kernels
+from flightnav.nav.errorstate import _skew
 _skew(np.zeros(3))
 print("done")
 """
@@ -70,7 +73,7 @@ def test_the_workers_of_a_command_print_one_note_between_them(tmp_path):
 
 
 def test_commands_that_compile_nothing_say_nothing(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "app.cli", "scenarios"], cwd=ROOT, capture_output=True, text=True,
+    p = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "scenarios"], cwd=ROOT, capture_output=True, text=True,
                        env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba")), timeout=120)
     assert p.returncode == 0 and NOTE not in p.stderr and "level" in p.stdout, p.stderr
 
@@ -79,7 +82,7 @@ def test_commands_that_compile_nothing_say_nothing(tmp_path):
 CLI = """
 import json, sys
 from numba.core import event
-from app.cli import main
+from flightnav.app.cli import main
 compiled = []
 class Names(event.Listener):
     def on_start(self, ev):
@@ -107,7 +110,7 @@ def test_first_run_and_replay_say_they_compile_and_a_second_run_does_not(tmp_pat
     assert not [n for n in compiled if "raise_with_shape_context" in n], compiled
     warm = _python(CLI, cache, args=(flight, names))
     assert NOTE not in warm.stderr and json.loads(names.read_text()) == [], warm.stderr
-    info = subprocess.run([sys.executable, "-m", "app.cli", "info", str(flight), "--json"], cwd=ROOT,
+    info = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "info", str(flight), "--json"], cwd=ROOT,
                           capture_output=True, text=True, env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty")),
                           timeout=120)
     assert info.returncode == 0 and json.loads(info.stdout)["duration_s"] > 0 and NOTE not in info.stderr, info.stderr

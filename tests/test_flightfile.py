@@ -15,9 +15,9 @@ import zlib
 import h5py
 import numpy as np
 import pytest
-
-from app import flightfile as ff
-from app.flightfile import (
+from clitools import without_compile_note
+from flightnav.app import flightfile as ff
+from flightnav.app.flightfile import (
     FORMAT,
     FORMAT_VERSION,
     BackgroundFlightWriter,
@@ -27,7 +27,6 @@ from app.flightfile import (
     open_flight,
     recover,
 )
-from clitools import without_compile_note
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -36,7 +35,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 GEN_SRC = textwrap.dedent(
     """
     import numpy as np
-    from app.flightfile import SCHEMA
+    from flightnav.app.flightfile import SCHEMA
 
     META = dict(jsbsim_version="1.3.3", aircraft="c172p", sim_rate_hz=120.0, imu_rate_hz=200.0,
                 pilot_rate_hz=120.0, scenario_name="unit test", scenario_toml="[flight]\\nduration_s = 60\\n",
@@ -460,7 +459,7 @@ def test_recover_refusals(tmp_path):
 KILL_SCRIPT = GEN_SRC + textwrap.dedent(
     """
     import sys
-    from app.flightfile import FlightWriter, BackgroundFlightWriter
+    from flightnav.app.flightfile import FlightWriter, BackgroundFlightWriter
     cls = BackgroundFlightWriter if sys.argv[2] == "background" else FlightWriter
     w = cls(sys.argv[1], META, INITIAL, SEEDS, IMU_ATTRS, "autopilot")
     print("pid", getattr(w, "pid", 0), flush=True)
@@ -889,7 +888,7 @@ def test_recover_refuses_a_truncated_part_at_once(tmp_path):
     die_after(lambda: _five_blocks(tmp_path / "f.h5"))  # what a SIGKILL leaves
     data = part.read_bytes()
     part.write_bytes(data[: len(data) // 2])
-    p = subprocess.run([sys.executable, "-m", "app.cli", "recover", str(part)], cwd=ROOT, capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "recover", str(part)], cwd=ROOT, capture_output=True,
                        text=True, timeout=60)  # a guard only: the refusal takes a fraction of a second
     err = without_compile_note(p.stderr)
     assert p.returncode == 2 and err and "\n" not in err and "Traceback" not in err, (p.returncode, p.stderr)

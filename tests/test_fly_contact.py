@@ -9,13 +9,12 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from app import cli
-from app.flightfile import info, open_flight
-from app.hud import Hud, load_factor_over
-from app.live import FlyOptions, FlySession, display_problem
-from flightmodel.aircraft import ENVELOPES, OVER_G_SUSTAIN_S, ULTIMATE_FACTOR
 from clitools import without_compile_note
+from flightnav.app import cli
+from flightnav.app.flightfile import info, open_flight
+from flightnav.app.hud import Hud, load_factor_over
+from flightnav.app.live import FlyOptions, FlySession, display_problem
+from flightnav.flightmodel.aircraft import ENVELOPES, OVER_G_SUSTAIN_S, ULTIMATE_FACTOR
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = "script:" + str(ROOT / "assets" / "scenarios" / "maneuvers-short.toml")
@@ -38,7 +37,7 @@ def test_fly_without_a_display_stops_with_one_line_naming_no_window(tmp_path):
     out = tmp_path / "x.h5"
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}
     env["JSBSIM_DEBUG"] = "0"
-    p = subprocess.run([sys.executable, "-m", "app.cli", "fly", "--no-viewer", "--duration", "2", "-o", str(out)],
+    p = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "fly", "--no-viewer", "--duration", "2", "-o", str(out)],
                        check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     err = without_compile_note(p.stderr)
     assert p.returncode == 2 and err.startswith("flightnav: error:") and "\n" not in err, (p.returncode, p.stderr)

@@ -11,8 +11,15 @@ import pytest
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from app.hud import BDII_COLOURS, DASH, Hud, HudState, format_error_m, format_sim_time, sample_state  # noqa: E402
-
+from flightnav.app.hud import (  # noqa: E402
+    BDII_COLOURS,
+    DASH,
+    Hud,
+    HudState,
+    format_error_m,
+    format_sim_time,
+    sample_state,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,7 +52,7 @@ def horizon_y(surf, x, y0, y1):
 def test_renders_without_a_display(hud):
     # In a fresh process that never opens a window (nor initializes pygame's display).
     code = (
-        "import pygame; from app.hud import Hud, sample_state; s = Hud().render(sample_state()); "
+        "import pygame; from flightnav.app.hud import Hud, sample_state; s = Hud().render(sample_state()); "
         "assert not pygame.display.get_init(); print(s.get_size())"
     )
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", PYGAME_HIDE_SUPPORT_PROMPT="1")

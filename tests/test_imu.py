@@ -4,13 +4,17 @@ import math
 
 import numpy as np
 import pytest
+from flightnav.flightmodel.aircraft import FT, NX, Aircraft, InitialConditions
+from flightnav.flightmodel.imu import (
+    ImuSynthesizer,
+    jsbsim_gravitation_e,
+    jsbsim_gravity_n,
+    truth_from_raw,
+)
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
+from flightnav.nav.sins import ReferenceSINS
 from flying import PAPER_IC, fly, wobble
-
-from flightmodel.aircraft import FT, NX, Aircraft, InitialConditions
-from flightmodel.imu import ImuSynthesizer, jsbsim_gravitation_e, jsbsim_gravity_n, truth_from_raw
-from nav import attitude as att
-from nav import earth
-from nav.sins import ReferenceSINS
 
 ARCSEC = math.pi / 180 / 3600
 
@@ -127,8 +131,8 @@ def test_parked_aircraft_senses_gravity_and_earth_rate():
 
 
 def test_compiled_kernels_match_the_numpy_reference(wobbly):
-    from flightmodel.imu import invert_pairs, truth_from_raw_fast
-    from nav import kernels as K
+    from flightnav.flightmodel.imu import invert_pairs, truth_from_raw_fast
+    from flightnav.nav import kernels as K
 
     truth, imu, _, _ = wobbly
     n = 4001
@@ -161,7 +165,7 @@ def test_compiled_kernels_match_the_numpy_reference(wobbly):
 
 def test_fused_raw_path_equals_convert_then_feed():
     """The flight loop's ``feed_raw`` gives bit-identical truth and increments to ``feed``."""
-    from flightmodel.imu import truth_from_raw_fast
+    from flightnav.flightmodel.imu import truth_from_raw_fast
 
     ac = Aircraft("c172p", 200)
     ac.initialize(PAPER_IC)

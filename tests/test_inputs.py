@@ -8,10 +8,9 @@ import math
 
 import pygame
 import pytest
-
-from assets import path as asset_path
-from flightmodel.aircraft import AircraftState, Controls
-from flightmodel.inputs import (
+from flightnav.assets import path as asset_path
+from flightnav.flightmodel.aircraft import AircraftState, Controls
+from flightnav.flightmodel.inputs import (
     CONTROL_KEYS,
     THROTTLE_PICKUP,
     AutoInput,
@@ -39,7 +38,7 @@ from flightmodel.inputs import (
     shape_axis,
     throttle_from_axis,
 )
-from flightmodel.pilot import InputSource
+from flightnav.flightmodel.pilot import InputSource
 
 TRIM = Controls(0.02, -0.1, 0.01, 0.6)
 DT = 0.04  # 25 Hz pilot ticks
@@ -671,10 +670,9 @@ def test_make_live_input_kinds(tmp_path):
 def test_keyboard_flies_jsbsim_with_flightnav_signs():
     """Through the real flight loop: a second of Right banks the C172 right, and it keeps
     flying (the key layer is an InputSource like any other)."""
+    from flightnav.app.loop import FlightLoop
+    from flightnav.flightmodel.aircraft import Aircraft
     from flying import PAPER_IC, Collect
-
-    from app.loop import FlightLoop
-    from flightmodel.aircraft import Aircraft
 
     ac = Aircraft("c172p", 200)
     ac.initialize(PAPER_IC)

@@ -13,13 +13,12 @@ import math
 
 import numpy as np
 import pytest
-
-from flightmodel.imu import invert_pairs
-from nav import attitude as att
-from nav import earth, metrics
-from nav import errorstate as E
-from nav import sensors as S
-from nav.integration import SinsBdii, SinsBdiiOutput, estimation_error
+from flightnav.flightmodel.imu import invert_pairs
+from flightnav.nav import attitude as att
+from flightnav.nav import earth, metrics
+from flightnav.nav import errorstate as E
+from flightnav.nav import sensors as S
+from flightnav.nav.integration import SinsBdii, SinsBdiiOutput, estimation_error
 
 PAPER_IMU = S.load_imu_spec("paper")
 PAPER_GNSS = S.load_gnss_spec("paper")
@@ -64,9 +63,9 @@ def synthetic_flight(duration, ts, lat0=math.radians(29.0), speed=100.0):
 @pytest.fixture(scope="module")
 def jsbsim_flight(tmp_path_factory):
     """The 10-minute JSBSim maneuvering flight (C172, every maneuver type), as arrays."""
-    from app.flightfile import open_flight
-    from app.run import fly_scenario
-    from app.scenario import load_scenario
+    from flightnav.app.flightfile import open_flight
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("integration") / "maneuvers.h5"
     path, end, _ = fly_scenario(load_scenario("maneuvers-short"), out, progress=False, background_writer=False)
@@ -377,11 +376,11 @@ def test_paper_flight_five_hours(tmp_path):
     import sys
     from pathlib import Path
 
-    from app.flightfile import open_flight
+    from flightnav.app.flightfile import open_flight
 
     root = Path(__file__).resolve().parents[1]
     path = tmp_path / "paper.h5"
-    p = subprocess.run([sys.executable, "-m", "app.cli", "run", "paper", "-o", str(path), "--quiet"], cwd=root,
+    p = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "run", "paper", "-o", str(path), "--quiet"], cwd=root,
                        capture_output=True, text=True, check=False)
     assert p.returncode == 0, p.stderr
     block = 1 << 18

@@ -10,13 +10,12 @@ import sys
 import time
 from pathlib import Path
 
+import flightnav.app.replay as R
 import numpy as np
 import pytest
-
-import app.replay as R
-from app import cli
-from app.flightfile import info, open_flight
-from app.live import (
+from flightnav.app import cli
+from flightnav.app.flightfile import info, open_flight
+from flightnav.app.live import (
     MAX_CATCHUP_S,
     FlyOptions,
     FlySession,
@@ -26,7 +25,7 @@ from app.live import (
     replay_command,
     sidecar_path,
 )
-from nav import errorstate as ES
+from flightnav.nav import errorstate as ES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = "script:" + str(ROOT / "assets" / "scenarios" / "maneuvers-short.toml")
@@ -112,7 +111,7 @@ def test_outage_toggle_stops_bdii_updates_and_the_covariance_grows(outage_flight
     # horizontal position 1-sigma of the filter, m: grows through the outage, falls after it
     sig = side["ep_sigma"]
     lat, h = side["ep_pos"][:, 0], side["ep_pos"][:, 2]
-    from nav import earth
+    from flightnav.nav import earth
 
     R_M, R_N = earth.radii(lat)
     s_h = np.hypot(sig[:, ES.DLAT] * (R_M + h), sig[:, ES.DLON] * (R_N + h) * np.cos(lat))
@@ -161,9 +160,8 @@ def test_live_navigation_equals_its_replay_with_the_recorded_seeds(outage_flight
 
 def test_saved_flight_goes_to_the_viewer_with_the_live_navigation(outage_flight, tmp_path):
     pytest.importorskip("rerun")
+    from flightnav.app.live import view_flight
     from rerun.chunk import RrdReader
-
-    from app.live import view_flight
 
     res, _, _, _ = outage_flight
     rrd = tmp_path / "replayed.rrd"
@@ -412,7 +410,7 @@ throttle = [1.0, 1.0]
 def _journal_truth_rows(part: Path) -> int:
     """Truth rows the running flight has written to the journal of ``part`` so far (0 before
     it has any): the record headers of its segments, read as :func:`app.flightfile.recover` does."""
-    from app import flightfile as FF
+    from flightnav.app import flightfile as FF
 
     rows = 0
     for _, seg in FF._journal_segments(part):
@@ -433,7 +431,7 @@ def test_ctrl_c_ends_the_flight_with_its_file_saved(tmp_path):
     out = tmp_path / "int.h5"
     part = out.with_name(out.name + ".part")
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", JSBSIM_DEBUG="0")
-    p = subprocess.Popen([sys.executable, "-m", "app.cli", "fly", "--no-window", "--no-viewer", "--input", SCRIPT,
+    p = subprocess.Popen([sys.executable, "-m", "flightnav.app.cli", "fly", "--no-window", "--no-viewer", "--input", SCRIPT,
                           "--realtime", "-o", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     try:

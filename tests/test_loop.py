@@ -4,11 +4,17 @@ import math
 
 import numpy as np
 import pytest
+from flightnav.flightmodel.aircraft import (
+    FT,
+    KT,
+    Aircraft,
+    AircraftError,
+    Controls,
+    InitialConditions,
+)
+from flightnav.flightmodel.maneuvers import parse_maneuver
+from flightnav.flightmodel.pilot import VirtualPilot
 from flying import PAPER_IC, FunctionSource, fly, wobble
-
-from flightmodel.aircraft import FT, KT, Aircraft, AircraftError, Controls, InitialConditions
-from flightmodel.pilot import VirtualPilot
-from flightmodel.maneuvers import parse_maneuver
 
 
 def test_initial_conditions_in_si():
@@ -110,7 +116,7 @@ def test_parked_aircraft_is_not_a_crash():
 def test_stop_and_marks():
     ac = Aircraft("c172p", 200)
     ac.initialize(PAPER_IC)
-    from app.loop import FlightLoop
+    from flightnav.app.loop import FlightLoop
     from flying import Collect
 
     sink = Collect()
@@ -126,7 +132,7 @@ def test_stop_and_marks():
 
 
 def test_written_properties_are_checked():
-    from flightmodel import aircraft as A
+    from flightnav.flightmodel import aircraft as A
 
     for name in ("c172p", "f16"):
         ac = Aircraft(name, 200)  # raises if any written property is missing from the model

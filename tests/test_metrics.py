@@ -4,11 +4,10 @@ import math
 
 import numpy as np
 import pytest
+from flightnav.nav import attitude as att
+from flightnav.nav import metrics as M
 from scipy.linalg import expm
 from scipy.stats import chi2
-
-from nav import attitude as att
-from nav import metrics as M
 
 AS = math.pi / 180 / 3600
 LAT29 = math.radians(29.0)

@@ -6,10 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from app.flightfile import open_flight
-from nav import earth
-from nav import kernels as K
+from flightnav.app.flightfile import open_flight
+from flightnav.nav import earth
+from flightnav.nav import kernels as K
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -17,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_paper_flight_five_hours_error_free_sins_under_a_metre(tmp_path):
     out = tmp_path / "paper.h5"
-    p = subprocess.run([sys.executable, "-m", "app.cli", "run", "paper", "-o", str(out), "--quiet"], cwd=ROOT, capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "run", "paper", "-o", str(out), "--quiet"], cwd=ROOT, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     with open_flight(out) as fl:
         assert fl.attrs["end_reason"] == "duration"

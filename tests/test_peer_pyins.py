@@ -24,14 +24,13 @@ import h5py
 import numpy as np
 import pandas as pd
 import pytest
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
 from pyins import earth as pyins_earth
 from pyins import sim as pyins_sim
 from pyins import strapdown as pyins_strapdown
 from pyins.util import ACCEL_COLS, GYRO_COLS, TRAJECTORY_COLS
 from scipy.spatial.transform import Rotation
-
-from nav import attitude as att
-from nav import earth
 
 ROOT = Path(__file__).resolve().parents[1]
 # pyins 1.0.1 calls DataFrame.transpose(copy=True), which pandas 3 deprecates; nothing of ours
@@ -172,7 +171,7 @@ def test_pyins_strapdown_follows_the_truth_over_ten_minutes_of_maneuvers(maneuve
 @pytest.mark.slow
 def test_pyins_strapdown_follows_the_truth_over_an_hour_of_the_paper_flight(tmp_path):
     out = tmp_path / "paper-1h.h5"
-    p = subprocess.run([sys.executable, "-m", "app.cli", "run", "paper", "--duration", "3600", "-o", str(out), "--quiet"],
+    p = subprocess.run([sys.executable, "-m", "flightnav.app.cli", "run", "paper", "--duration", "3600", "-o", str(out), "--quiet"],
                        check=False, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     truth, imu = _read(out)

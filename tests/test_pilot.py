@@ -8,12 +8,17 @@ steps, stopped by ``Aircraft.end_reason``), not the application's flight loop.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pytest
-
-from flightmodel.aircraft import Aircraft, AircraftState, Controls, InitialConditions
-from flightmodel.maneuvers import Maneuver, parse_maneuver
-from flightmodel.pilot import (
+from flightnav.flightmodel.aircraft import (
+    Aircraft,
+    AircraftState,
+    Controls,
+    InitialConditions,
+)
+from flightnav.flightmodel.maneuvers import Maneuver, parse_maneuver
+from flightnav.flightmodel.pilot import (
     GAINS,
     HandsOff,
     InputSource,
@@ -570,7 +575,14 @@ def test_scripted_stick_rejects_bad_tables():
 # ------------------------------------------------------------------------------------------
 # the hot path is bit-identical to the control law as first written
 # ------------------------------------------------------------------------------------------
-from flightmodel.pilot import _DEG, _FIELD_DEFAULTS, _G, MIN_AIRSPEED_M_S, WOBBLE_PITCH_RATIO, _wrap  # noqa: E402
+from flightnav.flightmodel.pilot import (  # noqa: E402
+    _DEG,
+    _FIELD_DEFAULTS,
+    _G,
+    MIN_AIRSPEED_M_S,
+    WOBBLE_PITCH_RATIO,
+    _wrap,
+)
 
 _NOISE_BLOCK = 3 * 1024
 _TWO_PI = 2.0 * math.pi
@@ -1257,7 +1269,7 @@ def test_states_of_another_layout_or_type():
     # converted and give the same controls
     import types
 
-    import flightmodel.pilot as P
+    import flightnav.flightmodel.pilot as P
 
     assert P._STATE_AS_IS is AircraftState  # it has the layout of flightmodel._pilot_law.STATE_FIELDS
     a, b = _pair(SHORT)

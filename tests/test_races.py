@@ -18,7 +18,7 @@ import pytest
 from clitools import without_compile_note
 
 ROOT = Path(__file__).resolve().parents[1]
-FLIGHTNAV = [sys.executable, "-m", "app.cli"]
+FLIGHTNAV = [sys.executable, "-m", "flightnav.app.cli"]
 ENV = dict(os.environ, JSBSIM_DEBUG="0", SDL_VIDEODRIVER="dummy")
 SCRIPT = "script:" + str(ROOT / "assets" / "scenarios" / "maneuvers-short.toml")
 TIMEOUT = shutil.which("timeout")

@@ -6,14 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import flightnav.app.replay as R
 import numpy as np
 import pytest
-
-import app.replay as R
-from app.run import fly_scenario
-from app.scenario import load_scenario
-from nav import metrics
 from clitools import without_compile_note
+from flightnav.app.run import fly_scenario
+from flightnav.app.scenario import load_scenario
+from flightnav.nav import metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 ARCSEC_DEG = 1.0 / 3600.0
@@ -29,7 +28,7 @@ def maneuvering(tmp_path_factory):
 
 
 def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "flightnav.app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout)
 
 
 def test_error_free_sensors_reproduce_the_truth(maneuvering):
@@ -151,7 +150,7 @@ def test_cli_bad_sensor_file_names_the_key(maneuvering, tmp_path):
 
 
 def test_summary_kernel_matches_the_numpy_metrics():
-    from nav import kernels as K
+    from flightnav.nav import kernels as K
 
     rng = np.random.default_rng(4)
     n = 500
@@ -163,7 +162,7 @@ def test_summary_kernel_matches_the_numpy_metrics():
     vel = vel_t + rng.normal(0, 0.1, (n, 3))
     q_t = rng.normal(size=(n, 4))
     q_t /= np.linalg.norm(q_t, axis=1)[:, None]
-    from nav import attitude as att
+    from flightnav.nav import attitude as att
 
     q = att.q_mult(q_t, att.rv_to_q(rng.normal(0, 1e-3, (n, 3))))
     out = np.empty((n, 4))
@@ -191,7 +190,7 @@ def test_outage_grows_the_covariance_and_the_filter_reconverges(maneuvering):
     res = R.replay(maneuvering, R.ReplaySettings(outages=[(300.0, 420.0)]))
     ep = res.runs[0].ep
     t, sig = ep["t"], ep["sigma"]
-    from nav.errorstate import DLAT
+    from flightnav.nav.errorstate import DLAT
 
     inside = (t > 300) & (t < 420)  # outages are [start, end)
     assert not np.any(ep["fix"][inside])

@@ -8,15 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import flightnav.app.replay as R
 import h5py
 import numpy as np
 import pytest
-
-import app.replay as R
-from app import report as RP
-from app.run import SEED_STREAMS, derive_seeds, fly_scenario
-from app.scenario import load_scenario
 from clitools import without_compile_note
+from flightnav.app import report as RP
+from flightnav.app.run import SEED_STREAMS, derive_seeds, fly_scenario
+from flightnav.app.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,7 +43,7 @@ def copy(flight, tmp_path):
 
 
 def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "flightnav.app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout)
 
 
 def quick(**kw):

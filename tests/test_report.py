@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from app import report as R
-from nav import attitude as att
-from nav import earth
-from nav import errorstate as ES
-from nav import metrics as M
+from flightnav.app import report as R
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
+from flightnav.nav import errorstate as ES
+from flightnav.nav import metrics as M
 
 SCHULER_S = 2 * math.pi * math.sqrt(earth.A / 9.8)  # about 84 min
 

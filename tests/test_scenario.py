@@ -7,12 +7,15 @@ import pathlib
 
 import numpy as np
 import pytest
-
-import assets
-import flightmodel.aircraft
-from app import scenario as sc
-from app.scenario import ScenarioError, list_scenarios, load_scenario, parse_scenario
-from flightmodel.maneuvers import SCHEMA
+from flightnav import assets, flightmodel
+from flightnav.app import scenario as sc
+from flightnav.app.scenario import (
+    ScenarioError,
+    list_scenarios,
+    load_scenario,
+    parse_scenario,
+)
+from flightnav.flightmodel.maneuvers import SCHEMA
 
 DEG = math.pi / 180.0
 
@@ -561,7 +564,7 @@ def test_seeds_are_int64():
     with pytest.raises(ScenarioError, match="seed"):
         parse_scenario(BASE).with_overrides(seed=2**63)
     assert sc.MAX_SEED == 2**63 - 1
-    from app import cli
+    from flightnav.app import cli
 
     assert cli.MAX_SEED == sc.MAX_SEED
 
@@ -577,7 +580,7 @@ def test_duration_holds_one_sins_update():
 
 
 def test_the_paper_scenario_has_the_papers_fixed_initial_errors():
-    from nav import sensors as S
+    from flightnav.nav import sensors as S
 
     s = load_scenario("paper")
     assert s.sensors == {"imu": "paper", "gnss": "paper", "baro": "default", "initial_errors": "paper"}

@@ -8,10 +8,9 @@ import math
 
 import numpy as np
 import pytest
-
-from nav import attitude as att
-from nav import earth
-from nav import sensors as S
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
+from flightnav.nav import sensors as S
 
 TS = 0.01  # 100 Hz static records
 

@@ -31,12 +31,11 @@ import math
 
 import numpy as np
 import pytest
-
-from flightmodel.imu import invert_pairs
-from nav import attitude as att
-from nav import earth
-from nav import kernels as K
-from nav.sins import ReferenceSINS, Sins
+from flightnav.flightmodel.imu import invert_pairs
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
+from flightnav.nav import kernels as K
+from flightnav.nav.sins import ReferenceSINS, Sins
 
 LAT, LON, H = math.radians(29.0), math.radians(-95.0), 1000.0  # the paper's start, 1000 m
 HEADING = math.radians(321.0)  # the paper's initial heading (39 deg west of north)

@@ -16,10 +16,9 @@ import numpy as np
 import pytest
 
 rr = pytest.importorskip("rerun")
+from flightnav.app import viewer as V
+from flightnav.nav import earth
 from rerun.chunk import RrdReader
-
-from app import viewer as V
-from nav import earth
 
 DURATION = 120.0
 RATE = 200.0
