@@ -365,8 +365,8 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios, "fly": _cmd_fly}[args.command]
     try:
-        if args.command in ("run", "replay", "fly"):  # a line on stderr if numba compiles (nav.kernels)
-            from flightnav.nav.kernels import first_compile_note
+        if args.command in ("run", "replay", "fly"):  # a line on stderr if numba compiles (app.compilenote)
+            from .compilenote import first_compile_note
 
             with first_compile_note(args.command):
                 return handler(args)

@@ -5,7 +5,7 @@ Each command runs as a fresh subprocess, first with an empty ``NUMBA_CACHE_DIR``
 with that same cache (the warm baseline, measured in the same invocation, right after); the
 difference is what compiling costs. Reported per command: wall times cold and warm (medians
 of ``--repeat``), the compile share of the cold run, whether the command said it was
-compiling (one line on stderr, :func:`nav.kernels.first_compile_note`) on the cold run and
+compiling (one line on stderr, :func:`flightnav.app.compilenote.first_compile_note`) on the cold run and
 kept quiet on the warm one, and which kernels it compiled (the cache's index files).
 
     python bench/first_run.py                        # run, replay, fly: 1 repeat, 5 s flights

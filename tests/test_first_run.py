@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from flightnav.nav.kernels import (
+from flightnav.app.compilenote import (
     COMPILE_ESTIMATE_S,
     COMPILE_NOTE_ENV,
     compile_note_text,
@@ -24,7 +24,7 @@ NOTE = "flightnav: compiling"
 # Two small kernels under the command line's note (what run/replay/fly do around their work)
 SMALL = """
 import numpy as np
-from flightnav.nav.kernels import first_compile_note
+from flightnav.app.compilenote import first_compile_note
 from flightnav.nav.errorstate import _mm3, _skew
 with first_compile_note("replay"):
     _skew(np.zeros(3))
@@ -32,10 +32,10 @@ with first_compile_note("replay"):
 print("done")
 """
 
-# A worker process of a command: armed by the environment alone (nav.kernels at import)
+# A worker process of a command: armed by the environment alone (flightnav.app at import)
 WORKER = """
 import numpy as np
-import flightnav.nav.kernels
+import flightnav.app.compilenote
 from flightnav.nav.errorstate import _skew
 _skew(np.zeros(3))
 print("done")
