@@ -56,7 +56,7 @@ Position
     Geodetic latitude ``lat`` (rad, north positive), longitude ``lon`` (rad, east positive),
     height ``h`` above the WGS-84 ellipsoid (m).
 
-Error states (the 15-state filter of a later issue; signs fixed here)
+Error states (the 15-state filter, nav/errorstate.py; signs fixed here)
     ``phi`` attitude error: the computed n frame ``n'`` is rotated from the true n frame by
     ``phi`` (``C_n'n = I - [phi x]``, so ``C_n'b = (I - [phi x]) C_nb``);
     ``dv_n = v_computed - v_true``; ``dlat, dlon, dh = computed - true``;

@@ -29,7 +29,7 @@ from . import earth
 #: One arc-second, rad.
 ARCSEC = np.pi / (180.0 * 3600.0)
 
-#: Keys of the summary dict of a run (issue 3), in report order.
+#: Keys of the summary dict of a run, in report order.
 SUMMARY_KEYS = (
     "horizontal_position_error_m",
     "vertical_position_error_m",
@@ -268,7 +268,7 @@ def summary_series(err: NavError) -> dict[str, np.ndarray]:
 
 
 def run_summary(err: NavError) -> dict[str, dict[str, float]]:
-    """The summary of one run (issue 3): four quantities, each ``{"rms", "max", "final"}``.
+    """The summary of one run: four quantities, each ``{"rms", "max", "final"}``.
 
     Returns
     -------

@@ -18,8 +18,8 @@ One update consumes a pair of IMU increments ``(dtheta_1, dv_1), (dtheta_2, dv_2
 5. Position: ``p+ = p + Mpv(p_mid) (v + v+)/2 T``.
 6. Attitude: ``q_nb+ = rv2q(-zeta) ⊗ q_nb ⊗ rv2q(phi)``, normalized.
 
-The reference implementation here is plain numpy, one pair at a time; the fast replay engine
-(compiled) of a later issue must give the same numbers.
+The reference implementation here is plain numpy, one pair at a time; the compiled kernels of
+:mod:`flightnav.nav.kernels` that replays and the live app run are held to the same numbers by the tests.
 """
 
 from __future__ import annotations
