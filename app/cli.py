@@ -105,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--gnss", metavar="PRESET|FILE|off", help="BDII receiver model for the filter and the receiver-alone error (default: the scenario's)")
     rp.add_argument("--baro", metavar="PRESET|FILE|off", help="barometric altimeter model (default: the scenario's)")
     rp.add_argument("--initial-errors", metavar="PRESET|FILE", help="initial navigation errors (default: the scenario's)")
-    rp.add_argument("--filter", default="sins-bdii", metavar="sins-bdii|none", help="sins-bdii (default: pure SINS and the SINS/BDII filter) or none (pure SINS)")
+    rp.add_argument("--filter", default="sins-bdii", metavar="sins-bdii|none",
+                    help="sins-bdii (default: pure SINS and the SINS/BDII filter) or none (pure SINS)")
     rp.add_argument("--outage", action="append", type=_interval, default=[], metavar="START:END",
                     help="BDII outage from START to END s of flight (repeatable)")
     rp.add_argument("--runs", type=_count, default=1, metavar="N", help="Monte Carlo runs (run 0: the flight's seeds; run i: seed + i)")
@@ -113,8 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--sensor-states", default="markov", choices=("markov", "random-constant"),
                     help="the filter's gyro/accelerometer error states (default markov)")
     rp.add_argument("--open-loop", action="store_true", help="open-loop (feed-forward) filter instead of closed-loop feedback")
-    rp.add_argument("--attitude", default="two-sample", metavar="two-sample|single-sample", help="SINS attitude algorithm: two-sample (default) or single-sample")
-    rp.add_argument("--vertical", default="baro", metavar="baro|height-aid|free", help="vertical channel: baro (third-order baro loop, default), height-aid (true height) or free")
+    rp.add_argument("--attitude", default="two-sample", metavar="two-sample|single-sample",
+                    help="SINS attitude algorithm: two-sample (default) or single-sample")
+    rp.add_argument("--vertical", default="baro", metavar="baro|height-aid|free",
+                    help="vertical channel: baro (third-order baro loop, default), height-aid (true height) or free")
     rp.add_argument("--baro-tau", type=_positive_float, default=None, metavar="S", help="time constant of the baro loop, s (default 100)")
     rp.add_argument("--seed", type=_seed, metavar="N", help="draw new sensor errors from this master seed (default: the flight's own seeds)")
     rp.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary JSON here")
@@ -243,8 +246,8 @@ def _check_writable(flag: str, path: Path, folder: Path) -> None:
 def _cmd_replay(args) -> int:
     import shlex
 
+    from .progress import ProgressBar
     from .replay import ReplayError, ReplaySettings, format_line, replay, write_report, write_summary
-    from .run import ProgressBar
 
     if args.summary is not None and args.summary.suffix != ".json":
         raise UserError(f"--summary {args.summary}: use a .json file name")

@@ -3,7 +3,7 @@
 Headless runs (``flightnav run``) and, later, the live window call the same
 :class:`FlightLoop`: the caller owns time and asks for ``advance(n)`` steps (as fast as
 possible in a headless run, paced by the wall clock in a live one); input sources plug in
-through :class:`flightmodel.pilot.InputSource`; outputs go to *sinks* (the flight file, the
+through :class:`flightmodel.input_sources.InputSource`; outputs go to *sinks* (the flight file, the
 progress bar, later the navigation and the viewer).
 
 Per simulation step the loop only steps JSBSim and stores the raw sample row (cached property

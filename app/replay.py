@@ -2,12 +2,17 @@
 
 ``flightnav replay FLIGHT`` (docs/cli.md) reads the error-free increments and the truth of a
 flight file, applies a sensor error model (:mod:`nav.sensors`) with the flight's own seeds (or
-new ones), runs the SINS (:class:`nav.sins.Sins`) damped by a barometric altimeter, compares
-it with the truth at every SINS update and writes a summary (JSON) and a report (figures).
+new ones), runs the SINS (:class:`nav.sins.Sins`) damped by a barometric altimeter and the
+SINS/BDII filter, compares them with the truth at every SINS update and writes a summary (JSON)
+and a report (figures).
 
-The flight is streamed in blocks of :data:`BLOCK_ROWS` IMU rows, so memory stays bounded
-whatever the flight's length: every model here is block-independent (a record processed in one
-block or many gives the same numbers), which the tests check.
+Each run is a driver of the navigation pipeline (:mod:`app.pipeline`): the flight file as the
+source (:class:`app.sources.FlightFileSource`, blocks of :data:`BLOCK_ROWS` IMU rows, so memory
+stays bounded whatever the flight's length), the sensor stage, the navigators and the
+consumers (:mod:`app.consumers`: statistics, figure series, filter epochs). Every model is
+block-independent (a record processed in one block or many gives the same numbers), which the
+tests check. This module adds what a replay is: settings, seeds per Monte Carlo run, workers,
+the summary and the report.
 """
 
 from __future__ import annotations
@@ -26,7 +31,14 @@ import numpy as np
 
 from flightnav.nav import metrics
 from flightnav.nav import sensors as S
-from flightnav.nav.sins import ALGORITHMS, BARO_TAU_S, VERTICAL_MODES, Sins
+from flightnav.nav.sins import ALGORITHMS, BARO_TAU_S, VERTICAL_MODES
+
+from . import consumers as C
+from . import pipeline as P
+from .consumers import KEYS, combine
+from .navsetup import DEFAULT_SENSORS, load_specs, scenario_choice  # noqa: F401  (DEFAULT_SENSORS: re-exported)
+from .pipeline import FILTER_VERTICAL, PipelineError  # noqa: F401  (FILTER_VERTICAL: re-exported)
+from .sources import FlightFileSource
 
 #: IMU rows per streamed block (even: SINS pairs never straddle blocks needlessly).
 BLOCK_ROWS = 1 << 18
@@ -36,14 +48,6 @@ FILTERS = ("sins-bdii", "none")
 FIGURE_STEP_S = 1.0
 #: Filter epochs before this time are left out of the NEES consistency figures (convergence), s.
 CONVERGENCE_S = 300.0
-#: Vertical channel of the SINS inside the SINS/BDII filter: free, damped by the BDII height
-#: through the filter, whose error model is exact for it (a baro loop inside the filter would
-#: need the altimeter's own error states; docs/filter.md). ``--vertical`` sets the pure SINS's.
-FILTER_VERTICAL = "free"
-#: Sensor defaults when a flight's scenario text cannot be read.
-DEFAULT_SENSORS = {"imu": "paper", "gnss": "paper", "baro": "default", "initial_errors": "default"}
-#: Quantities of the summary (``nav.metrics.SUMMARY_KEYS``).
-KEYS = metrics.SUMMARY_KEYS
 
 
 class ReplayError(Exception):
@@ -97,45 +101,6 @@ class ReplaySettings:
 
 
 @dataclass
-class _Stats:
-    """Streaming ``{rms, max, final}`` of one non-negative error series.
-
-    A series without samples has ``None`` for all three (``null`` in the summary JSON, which
-    holds no NaN or infinity).
-    """
-
-    sumsq: float = 0.0
-    count: int = 0
-    max: float = 0.0
-    final: float = float("nan")
-
-    def add(self, x: np.ndarray) -> None:
-        if x.size:
-            self.sumsq += float(np.dot(x, x))
-            self.count += int(x.size)
-            self.max = max(self.max, float(np.max(np.abs(x))))
-            self.final = float(x[-1])
-
-    def result(self) -> dict:
-        if not self.count:
-            return {"rms": None, "max": None, "final": None}
-        return {"rms": math.sqrt(self.sumsq / self.count), "max": self.max, "final": self.final}
-
-
-def _combine(stats: list[_Stats]) -> dict:
-    """Monte Carlo combination: rms over all samples, max over all, final = RMS of the finals."""
-    if len(stats) == 1:
-        return stats[0].result()
-    stats = [s for s in stats if s.count]
-    if not stats:
-        return _Stats().result()
-    n = sum(s.count for s in stats)
-    finals = np.array([s.final for s in stats])
-    return {"rms": math.sqrt(sum(s.sumsq for s in stats) / n), "max": max(s.max for s in stats),
-            "final": float(np.sqrt(np.mean(finals * finals)))}
-
-
-@dataclass
 class RunResult:
     """One replay run, reduced to what the summary and the figures need (picklable).
 
@@ -146,7 +111,7 @@ class RunResult:
     seeds : dict
         The five stream seeds used.
     stats : dict
-        ``{"sins": {key: _Stats}, "sins_bdii": {...}, "bdii": _Stats}``.
+        ``{"sins": {key: ErrorStat}, "sins_bdii": {...}, "bdii": ErrorStat}`` (:mod:`app.consumers`).
     fig_t : (k,)
         Times of the decimated series (about every :data:`FIGURE_STEP_S`), s.
     fig_sins, fig_sins_bdii : nav.metrics.NavError
@@ -215,39 +180,6 @@ class ReplayResult:
         return self.runs[0].fig_sins_bdii
 
 
-def _scenario_sensors(flight) -> dict:
-    """The ``[sensors]`` of the scenario the flight was flown with (defaults if unreadable)."""
-    return _scenario_choice(flight)[0]
-
-
-def _scenario_choice(flight) -> tuple[dict, dict, str | None]:
-    """The ``[sensors]`` of the scenario the flight was flown with, and where each came from.
-
-    Returns ``(choice, sources, problem)``: the preset or file per sensor, where each came from
-    (``"scenario"``, or ``"default"`` when the scenario names none) and, when the
-    ``scenario_toml`` attribute is missing or cannot be parsed, why (then every sensor is the
-    default of :data:`DEFAULT_SENSORS`).
-    """
-    import tomllib
-
-    from .scenario import ScenarioError, parse_scenario
-
-    text = flight.attrs.get("scenario_toml", "")
-    out = dict(DEFAULT_SENSORS)
-    if not isinstance(text, str) or not text.strip():
-        return out, dict.fromkeys(out, "default"), "it has no scenario_toml attribute"
-    try:
-        sc = parse_scenario(text, source=f"{flight.path} (scenario_toml)")
-    except ScenarioError as exc:
-        return out, dict.fromkeys(out, "default"), f"its scenario_toml cannot be read ({str(exc).splitlines()[0]})"
-    try:
-        named = tomllib.loads(text).get("sensors", {})
-    except tomllib.TOMLDecodeError:  # parse_scenario read it: cannot happen
-        named = {}
-    out.update(sc.sensors)
-    return out, {k: "scenario" if k in named else "default" for k in out}, None
-
-
 def _run_seeds(flight, master: int | None, runs: int) -> tuple[list[tuple[object, dict]], list[str]]:
     """(label, stream seeds) per run: run 0 the flight's own (or ``master``), run i ``base + i``.
 
@@ -264,7 +196,8 @@ def _run_seeds(flight, master: int | None, runs: int) -> tuple[list[tuple[object
         if missing:
             if "seed" not in flight.attrs:
                 raise ReplayError(f"{flight.path}: its /seeds lacks {', '.join(missing)} and it has no master seed "
-                                  "(root attribute seed) to derive them from; add one, or pass --seed N to draw new sensor errors")
+                                  "(root attribute seed) to derive them from; add one, "
+                                  "or pass --seed N to draw new sensor errors")
             base_seeds = derive_seeds(int(flight.attrs["seed"]))
             seeds.update({s: base_seeds[s] for s in missing})
             derived = missing
@@ -279,30 +212,11 @@ def _run_seeds(flight, master: int | None, runs: int) -> tuple[list[tuple[object
 
 
 def _load_specs(choice: dict):
-    """Sensor specs from preset names or files; ``off`` gives None (GNSS, baro)."""
+    """:func:`app.navsetup.load_specs` with the replay's error."""
     try:
-        imu = S.load_imu_spec(choice["imu"])
-        gnss = None if choice["gnss"] == "off" else S.load_gnss_spec(choice["gnss"])
-        baro = None if choice["baro"] == "off" else S.load_baro_spec(choice["baro"])
-        init = S.load_initial_spec(choice["initial_errors"])
+        return load_specs(choice)
     except S.SensorSpecError as exc:
         raise ReplayError(str(exc)) from None
-    return imu, gnss, baro, init
-
-
-class _Hold:
-    """Sample-and-hold of an irregular measurement series onto the IMU sample times."""
-
-    def __init__(self, first: float):
-        self.last = float(first)
-
-    def at(self, t_meas: np.ndarray, v_meas: np.ndarray, t: np.ndarray) -> np.ndarray:
-        if t_meas.size == 0:
-            return np.full(t.shape, self.last)
-        k = np.searchsorted(t_meas, t, side="right") - 1
-        out = np.where(k >= 0, v_meas[np.maximum(k, 0)], self.last)
-        self.last = float(v_meas[-1])
-        return out
 
 
 def outages_from_events(events) -> list[tuple[float, float]]:
@@ -391,7 +305,7 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
         if not (math.isfinite(imu_hz) and imu_hz > 0):
             raise ReplayError(f"{flight.path}: its root attribute imu_rate_hz is {flight.attrs.get('imu_rate_hz', 'missing')!r}; "
                               "set it to the rate of the truth and IMU rows in Hz (e.g. 200.0)")
-        choice, sources, problem = _scenario_choice(flight)
+        choice, sources, problem = scenario_choice(flight)
         for key in ("imu", "gnss", "baro", "initial_errors"):
             v = getattr(settings, key)
             if v is not None:
@@ -409,7 +323,8 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
             raise ReplayError("--baro off with --vertical baro: the baro loop needs an altimeter; "
                               "name a baro preset, or choose --vertical height-aid or free")
         if settings.filter == "sins-bdii" and gnss_spec is None:
-            raise ReplayError("--gnss off with --filter sins-bdii: the filter needs the receiver; name a gnss preset or use --filter none")
+            raise ReplayError("--gnss off with --filter sins-bdii: the filter needs the receiver; "
+                              "name a gnss preset or use --filter none")
         seeds, derived = _run_seeds(flight, settings.seed, settings.runs)
         n_truth = flight.shape("truth/time_s")[0]
         t_last = float(flight.read("truth/time_s", n_truth - 1, n_truth)[0]) if n_truth else 0.0
@@ -488,183 +403,38 @@ def run_one(flight_path, settings: ReplaySettings, choice: dict, seed: tuple, pr
     try:
         with open_flight(flight_path) as flight:
             return _run(flight, settings, choice, seed, progress)
-    except FlightFileError as exc:
+    except (FlightFileError, PipelineError) as exc:
         raise ReplayError(str(exc)) from None
 
 
 def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) -> RunResult:
-    from flightnav.nav.integration import SinsBdii, estimation_error
-
+    """One run as a driver of the pipeline: flight file -> sensor stage -> SINS (and SINS/BDII) -> consumers."""
     label, seeds = seed
-    imu_spec, gnss_spec, baro_spec, init_spec = _load_specs(choice)
-    imu_hz = float(flight.attrs["imu_rate_hz"])
-    ts = 1.0 / imu_hz
-    n_truth = flight.shape("truth/time_s")[0]
-    n_imu = flight.shape("imu/dtheta_b")[0]
-    if n_truth < 3 or n_imu < 2:
-        raise ReplayError(f"{flight.path}: too short to replay ({n_truth} truth samples); fly at least one SINS update (2 IMU samples)")
-    if n_imu != n_truth - 1:
-        raise ReplayError(f"{flight.path}: {n_imu} IMU rows for {n_truth} truth rows (expected one fewer); the file is damaged")
-    n_imu -= n_imu % 2  # whole pairs only
-    t_first = float(flight.read("truth/time_s", 0, 1)[0])
-    if abs(t_first) > 1e-9:
-        raise ReplayError(f"{flight.path}: truth starts at t = {t_first} s, not 0; the file is damaged")
-
-    # initial state: the truth at row 0 with the initial errors
-    lat0, lon0, h0 = (float(flight.read(f"truth/{k}", 0, 1)[0]) for k in ("lat_rad", "lon_rad", "h_m"))
-    v0 = flight.read("truth/v_n", 0, 1)[0]
-    q0 = flight.read("truth/q_nb", 0, 1)[0]
-    init = S.draw_initial_errors(init_spec, seeds["initial_errors"]).apply(lat0, lon0, h0, v0, q0)
-    sins = Sins(init.lat, init.lon, init.h, init.v_n, init.q_nb, ts, algorithm=settings.attitude,
-                vertical=settings.vertical, baro_tau_s=settings.baro_tau_s)
-    use_filter = settings.filter == "sins-bdii"
-    kf = None
-    if use_filter:
-        kf = SinsBdii(init.lat, init.lon, init.h, init.v_n, init.q_nb, ts, imu_spec, init_spec, t0=0.0,
-                      sensor_model=settings.sensor_model, feedback=settings.feedback, vertical=FILTER_VERTICAL,
-                      baro_tau_s=settings.baro_tau_s, algorithm=settings.attitude, keep_covariance=True)
-    imu_err = S.ImuErrors(imu_spec, ts, seeds["imu"])
-    baro = S.BaroAltimeter(baro_spec, seeds["baro"]) if baro_spec is not None else None
-    gnss = S.GnssReceiver(gnss_spec, seeds["gnss"], outages=settings.outages or None) if gnss_spec is not None else None
-    hold = _Hold(init.h)
-
-    dec = max(1, int(round(FIGURE_STEP_S / (2 * ts))))  # pairs between figure samples
-    st = {"sins": {k: _Stats() for k in KEYS}, "sins_bdii": {k: _Stats() for k in KEYS}, "bdii": _Stats()}
-    fig_t, fig_s, fig_k = [], [], []
-    eps = []
-    total_s = float(n_imu * ts)
-    t_sins = t_kf = 0.0
-    n_fixes = 0
-    lat_sum = h_sum = 0.0
-    prev_err = None
-    for i0 in range(0, n_imu, BLOCK_ROWS):
-        i1 = min(n_imu, i0 + BLOCK_ROWS)
-        dth = flight.read("imu/dtheta_b", i0, i1)
-        dv = flight.read("imu/dv_b", i0, i1)
-        # truth rows i0 .. i1 (increment j ends at truth row j + 1)
-        tr = {k: flight.read(f"truth/{k}", i0, i1 + 1) for k in ("time_s", "lat_rad", "lon_rad", "h_m", "v_n", "q_nb")}
-        _check_block(flight.path, i0, {"imu/dtheta_b": dth, "imu/dv_b": dv, **{f"truth/{k}": v for k, v in tr.items()}}, imu_hz)
-        dth_m, dv_m, terr = imu_err.apply(dth, dv)
-        if prev_err is None:
-            prev_err = (terr.gyro[:1], terr.acc[:1])
-        t_end = tr["time_s"][1:]
-        first = 0 if i0 == 0 else 1  # truth row i0 was given to the previous block already
-        vu_ref = None
-        if settings.vertical == "height-aid":
-            h_ref, vu_ref = tr["h_m"][1:], tr["v_n"][1:, 2]
-        elif settings.vertical == "baro":
-            b = baro.process(tr["time_s"][first:], tr["h_m"][first:])
-            h_ref = hold.at(b.t, b.h, t_end)
-        else:
-            h_ref = None
-        fx = None
-        if gnss is not None:
-            fx = gnss.process(tr["time_s"][first:], tr["lat_rad"][first:], tr["lon_rad"][first:], tr["h_m"][first:], tr["v_n"][first:])
-            ok = fx.valid
-            st["bdii"].add(np.hypot(fx.err_pos_n[ok, 0], fx.err_pos_n[ok, 1]))
-            n_fixes += int(np.count_nonzero(ok))
-        c0 = time.perf_counter()
-        pos, vel, quat = sins.run(dth_m, dv_m, h_ref, vu_ref)
-        c1 = time.perf_counter()
-        t_sins += c1 - c0
-        ends = np.arange(2, i1 - i0 + 1, 2)  # truth rows (block-relative) at the pair ends
-        p_true = np.column_stack([tr["lat_rad"][ends], tr["lon_rad"][ends], tr["h_m"][ends]])
-        _add_stats(st["sins"], pos, vel, quat, p_true, tr["v_n"][ends], tr["q_nb"][ends])
-        lat_sum += float(np.sum(p_true[:, 0]))
-        h_sum += float(np.sum(p_true[:, 2]))
-        pick = np.nonzero((i0 // 2 + np.arange(ends.size) + 1) % dec == 0)[0]
-        fig_t.append(tr["time_s"][ends[pick]])
-        e_pick = ends[pick]
-        fig_s.append(metrics.nav_error(pos[pick], vel[pick], quat[pick], p_true[pick], tr["v_n"][e_pick], tr["q_nb"][e_pick]))
-        if kf is not None:
-            c0 = time.perf_counter()
-            out = kf.run(dth_m, dv_m, fx)
-            t_kf += time.perf_counter() - c0
-            pr = out.pairs
-            rows = 2 * pr.pair - i0
-            pt = np.column_stack([tr["lat_rad"][rows], tr["lon_rad"][rows], tr["h_m"][rows]])
-            _add_stats(st["sins_bdii"], pr.pos, pr.v_n, pr.q_nb, pt, tr["v_n"][rows], tr["q_nb"][rows])
-            pk = np.nonzero(pr.pair % dec == 0)[0]
-            rk = rows[pk]
-            fig_k.append(metrics.nav_error(pr.pos[pk], pr.v_n[pk], pr.q_nb[pk], pt[pk], tr["v_n"][rk], tr["q_nb"][rk]))
-            e = out.epochs
-            if len(e):
-                r = 2 * e.pair - i0
-                if np.any(r < 0) or np.any(r > i1 - i0):
-                    raise RuntimeError(f"filter epoch outside its block: rows {r[(r < 0) | (r > i1 - i0)][:5]}, i0 {i0}")
-                # true sensor error of the increment ending at each epoch (row r - 1; at the
-                # flight start the first increment's, in a later block the previous block's last)
-                g_all = np.vstack([prev_err[0], terr.gyro])
-                a_all = np.vstack([prev_err[1], terr.acc])
-                gt, at_ = g_all[r], a_all[r]
-                ee = estimation_error(e, np.column_stack([tr["lat_rad"][r], tr["lon_rad"][r], tr["h_m"][r]]),
-                                      tr["v_n"][r], tr["q_nb"][r], gt, at_)
-                eps.append({"t": e.t, "sigma": e.sigma, "innovation": e.innovation, "innovation_sigma": e.innovation_sigma,
-                            "accepted": e.accepted, "fix": e.fix, "gyro_est": e.gyro_b, "acc_est": e.acc_b,
-                            "gyro_true": gt, "acc_true": at_, "err": ee, "nees": metrics.nees(ee, e.P)})
-        prev_err = (terr.gyro[-1:], terr.acc[-1:])
-        if progress is not None:
-            progress(float(i1 * ts), total_s)
-    ep = None
-    if eps:
-        ep = {k: np.concatenate([d[k] for d in eps]) for k in eps[0]}
-    cat = (lambda xs: metrics.NavError(**{f.name: np.concatenate([getattr(e, f.name) for e in xs])
-                                          for f in dataclasses.fields(metrics.NavError)}))
+    specs = _load_specs(choice)
+    source = FlightFileSource(flight, BLOCK_ROWS)
+    init = P.initial_state(source.start, specs.initial, seeds["initial_errors"])
+    navigators = [P.PureSinsNavigator(init, source.ts, attitude=settings.attitude, vertical=settings.vertical,
+                                      baro_tau_s=settings.baro_tau_s)]
+    if settings.filter == "sins-bdii":
+        navigators.append(P.SinsBdiiNavigator(init, source.ts, specs.imu, specs.initial, attitude=settings.attitude,
+                                              baro_tau_s=settings.baro_tau_s, sensor_model=settings.sensor_model,
+                                              feedback=settings.feedback, keep_covariance=True))
+    # the altimeter only feeds the baro loop of the pure SINS
+    stage = P.SensorStage(specs if settings.vertical == "baro" else specs._replace(baro=None), seeds, source.ts,
+                          outages=settings.outages)
+    stats, figs, epochs, wall = (C.ErrorStatistics(), C.FigureSeries(max(1, int(round(FIGURE_STEP_S / (2 * source.ts))))),
+                                 C.EpochRecorder(), C.WallTime())
+    total_s = source.duration_s
+    P.Pipeline(stage, navigators, [stats, figs, epochs, wall]).run(
+        source, None if progress is None else (lambda b: progress(float((b.row0 + b.n) * source.ts), total_s)))
+    kf = navigators[1] if len(navigators) > 1 else None
     return RunResult(
-        seed_label=label, seeds=seeds, stats=st, fig_t=np.concatenate(fig_t), fig_sins=cat(fig_s),
-        fig_sins_bdii=cat(fig_k) if fig_k else None, ep=ep,
-        n_rejected=kf.n_rejected if kf else 0, n_updates=kf.n_updates if kf else 0, n_fixes=n_fixes,
-        timing_s={"sins": t_sins, "sins_bdii": t_kf}, lat_mean=lat_sum / (n_imu // 2), h_mean=h_sum / (n_imu // 2),
-        sins_description=sins.describe(),
+        seed_label=label, seeds=seeds, stats={**stats.stats, "bdii": stats.bdii}, fig_t=figs.t("sins"),
+        fig_sins=figs.errors("sins"), fig_sins_bdii=figs.errors("sins_bdii"), ep=epochs.result(),
+        n_rejected=kf.n_rejected if kf else 0, n_updates=kf.n_updates if kf else 0, n_fixes=stats.n_fixes,
+        timing_s=dict(wall.seconds), lat_mean=stats.mean_lat_rad, h_mean=stats.mean_h_m,
+        sins_description=navigators[0].describe(),
     )
-
-
-#: Allowed relative deviation of the truth/time_s spacing from 1 / imu_rate_hz.
-RATE_TOLERANCE = 1e-3
-
-
-def _check_block(path, i0: int, arrays: dict, imu_hz: float) -> None:
-    """Refuse a block holding NaN or infinity, or truth times not spaced 1 / imu_rate_hz apart.
-
-    ``arrays`` maps dataset names to the rows read from row ``i0`` on. Costs one pass of
-    ``isfinite`` and one ``diff`` over the block (milliseconds per 2^18 rows); only a bad
-    block is searched for its first bad row.
-    """
-    bad = []
-    for name, a in arrays.items():
-        fin = np.isfinite(a)
-        if not fin.all():
-            rows = ~fin if fin.ndim == 1 else ~fin.all(axis=1)
-            r = int(np.argmax(rows))
-            v = a[r] if a.ndim == 1 else a[r][~fin[r]][0]
-            bad.append((r, name, "NaN" if np.isnan(v) else "infinite"))
-    if bad:
-        r, name, what = min(bad)
-        raise ReplayError(f"{path}: {name} row {i0 + r} is {what}; the file is damaged or was written with gaps: "
-                          "fly it again, or repair that row (every row of imu/* and truth/* must be finite)")
-    t = arrays["truth/time_s"]
-    if t.size > 1:
-        ts = 1.0 / imu_hz
-        dt = np.diff(t)
-        off = np.abs(dt - ts) > RATE_TOLERANCE * ts
-        if off.any():
-            r = int(np.argmax(off))
-            med = float(np.median(dt))
-            implied = f" (the rows' median spacing {med:g} s is {1.0 / med:g} Hz)" if med > 0 else ""
-            raise ReplayError(f"{path}: truth/time_s rows {i0 + r} and {i0 + r + 1} are {float(dt[r]):g} s apart, "
-                              f"not 1/imu_rate_hz = {ts:g} s{implied}; set the root attribute imu_rate_hz "
-                              "to the rate of the rows, or resample the file to a constant rate")
-
-
-def _add_stats(stats: dict, pos, vel, quat, pos_t, vel_t, quat_t) -> None:
-    """Add a block's errors at every SINS update to the streaming statistics (compiled)."""
-    from flightnav.nav import kernels as K
-
-    out = np.empty((pos.shape[0], 4))
-    c = np.ascontiguousarray
-    K.summary_errors(c(pos), c(vel), c(quat), c(pos_t), c(vel_t), c(quat_t), out)
-    for j, k in enumerate(KEYS):
-        stats[k].add(np.ascontiguousarray(out[:, j]))
 
 
 def _nees_summary(runs: list[RunResult]) -> tuple[dict | None, dict | None]:
@@ -698,21 +468,21 @@ def _assemble(runs: list[RunResult], settings: ReplaySettings, settings_out: dic
         "runs": len(runs),
         "sins_updates": int(n),
         "seeds": [{"run": i, "master": r.seed_label, **r.seeds} for i, r in enumerate(runs)] if len(runs) > 1 else r0.seeds,
-        "sins": {k: _combine([r.stats["sins"][k] for r in runs]) for k in KEYS},
+        "sins": {k: combine([r.stats["sins"][k] for r in runs]) for k in KEYS},
     }
     ts = 1.0 / settings_out["imu_rate_hz"]
     summary = {**{k: summary[k] for k in ("format", "version", "runs")}, "duration_s": float(n * 2 * ts),
                **{k: summary[k] for k in ("sins_updates", "seeds", "sins")}}
     curves = None
     if settings.filter == "sins-bdii":
-        sb = {k: _combine([r.stats["sins_bdii"][k] for r in runs]) for k in KEYS}
+        sb = {k: combine([r.stats["sins_bdii"][k] for r in runs]) for k in KEYS}
         nees, curves = _nees_summary(runs)
         sb["nees"] = nees
         sb["rejected_updates"] = int(sum(r.n_rejected for r in runs))
         sb["updates"] = int(sum(r.n_updates for r in runs))
         summary["sins_bdii"] = sb
     if r0.stats["bdii"].count:
-        summary["bdii"] = {"horizontal_position_error_m": _combine([r.stats["bdii"] for r in runs]),
+        summary["bdii"] = {"horizontal_position_error_m": combine([r.stats["bdii"] for r in runs]),
                            "fixes": int(sum(r.n_fixes for r in runs))}
     settings_out = dict(settings_out)
     settings_out["sins"] = r0.sins_description
@@ -720,7 +490,8 @@ def _assemble(runs: list[RunResult], settings: ReplaySettings, settings_out: dic
     summary["timing_s"] = {"total": time.perf_counter() - t_start,
                            "sins": float(np.median([r.timing_s["sins"] for r in runs])),
                            "sins_bdii": float(np.median([r.timing_s["sins_bdii"] for r in runs]))}
-    return ReplayResult(summary=summary, runs=runs, lat_rad=r0.lat_mean, h_m=r0.h_mean, settings_table=settings_out, curves=curves)
+    return ReplayResult(summary=summary, runs=runs, lat_rad=r0.lat_mean, h_m=r0.h_mean, settings_table=settings_out,
+                        curves=curves)
 
 
 def write_summary(result: ReplayResult, path) -> Path:
@@ -826,14 +597,16 @@ def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
                                           sigma_gyro=ep["sigma"][:, E.GYRO], sigma_acc=ep["sigma"][:, E.ACC])
         fix = ep["fix"]
         if np.any(fix):
-            figs += report.plot_innovations(out, ep["t"][fix], ep["innovation"][fix], ep["innovation_sigma"][fix], ep["accepted"][fix])
+            figs += report.plot_innovations(out, ep["t"][fix], ep["innovation"][fix], ep["innovation_sigma"][fix],
+                                            ep["accepted"][fix])
         sb = s["sins_bdii"]
         table["SINS/BDII"] = {k: sb[k] for k in KEYS}
         if sb.get("nees") and sb["nees"]["mean"] is not None:
             n = sb["nees"]
             notes.append(f"SINS/BDII: average NEES {n['mean']:.2f} over the epochs after {n['after_s']:.0f} s "
                          f"(15 states, {n['runs']} run(s); {100 * n['fraction_in_95_band']:.0f}% of epochs inside the 95% band "
-                         f"[{n['band'][0]:.2f}, {n['band'][1]:.2f}]); {sb['rejected_updates']} of {sb['updates'] + sb['rejected_updates']} fixes rejected by the gate.")
+                         f"[{n['band'][0]:.2f}, {n['band'][1]:.2f}]); {sb['rejected_updates']} of "
+                         f"{sb['updates'] + sb['rejected_updates']} fixes rejected by the gate.")
         c = result.curves
         if c is not None and c["runs"] > 1:
             R_M, R_N = earth.radii(result.lat_rad)
@@ -865,7 +638,8 @@ def format_line(result: ReplayResult) -> str:
     def part(name, s):
         h = s["horizontal_position_error_m"]
         return (f"{name} horizontal error rms {h['rms']:.1f} m, max {h['max']:.1f} m, final {h['final']:.1f} m; "
-                f"velocity rms {s['velocity_error_m_s']['rms']:.3f} m/s; attitude rms {s['attitude_error_deg']['rms'] * 3600:.1f} arcsec")
+                f"velocity rms {s['velocity_error_m_s']['rms']:.3f} m/s; "
+                f"attitude rms {s['attitude_error_deg']['rms'] * 3600:.1f} arcsec")
 
     line = f"{runs}{sm['duration_s']:.0f} s: " + part("SINS", sm["sins"])
     if "sins_bdii" in sm:

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import datetime as _dt
 import gc
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -18,6 +16,7 @@ from flightnav.flightmodel.aircraft import Aircraft, jsbsim_version
 from flightnav.flightmodel.imu import ImuSynthesizer
 
 from .loop import Block, FlightLoop
+from .progress import ProgressBar
 
 #: Named random streams derived from a flight's master seed (stored in /seeds).
 SEED_STREAMS = ("pilot", "imu", "gnss", "baro", "initial_errors")
@@ -49,6 +48,7 @@ def default_output(scenario_name: str) -> Path:
 
 def make_source(scenario, seeds: dict[str, int]):
     """The input source a scenario's ``[pilot]`` section asks for."""
+    from flightnav.flightmodel import input_sources as S
     from flightnav.flightmodel import pilot as P
 
     spec = scenario.pilot
@@ -62,8 +62,9 @@ def make_source(scenario, seeds: dict[str, int]):
         )
     if spec.kind == "stick":
         st = spec.stick
-        return P.ScriptedStick(st.time_s, roll=st.roll, pitch=st.pitch, rudder=st.rudder, throttle=st.throttle, interpolation=st.interpolation)
-    return P.HandsOff()
+        return S.ScriptedStick(st.time_s, roll=st.roll, pitch=st.pitch, rudder=st.rudder, throttle=st.throttle,
+                               interpolation=st.interpolation)
+    return S.HandsOff()
 
 
 class FlightFileSink:
@@ -82,138 +83,6 @@ class FlightFileSink:
 
     def on_end(self, reason: str, detail: str, duration_s: float) -> None:
         self.path = self.writer.close(reason, detail, duration_s)
-
-
-class RecentRate:
-    """The rate of recent progress, for an ETA that a slow start does not spoil.
-
-    ``add(wall_s, done)`` records the work done (s of flight) at a wall-clock time; the rate is
-    taken over the last ``window_s`` of wall time (at least, when there is that much), so the
-    first block (numba compiling, the aircraft trimming, the writer starting) and any pace
-    change fade out of it. No rate, so no ETA, until the points span ``min_span_s`` of wall time.
-    Pure: the caller supplies the clock.
-    """
-
-    def __init__(self, window_s: float = 20.0, min_span_s: float = 2.0):
-        self.window_s = float(window_s)
-        self.min_span_s = float(min_span_s)
-        self._points: collections.deque[tuple[float, float]] = collections.deque()
-
-    def add(self, wall_s: float, done: float) -> None:
-        pts = self._points
-        pts.append((float(wall_s), float(done)))
-        # drop the oldest while the next one still starts a full window
-        while len(pts) > 2 and pts[1][0] <= wall_s - self.window_s:
-            pts.popleft()
-
-    def rate(self) -> float | None:
-        """Work per wall-clock second over the window, or None while there is too little data."""
-        if len(self._points) < 2:
-            return None
-        (w0, d0), (w1, d1) = self._points[0], self._points[-1]
-        if w1 - w0 < self.min_span_s or d1 <= d0:
-            return None
-        return (d1 - d0) / (w1 - w0)
-
-    def eta_s(self, total: float) -> float | None:
-        """Wall-clock seconds left to reach ``total``, or None (not enough data yet)."""
-        r = self.rate()
-        if r is None:
-            return None
-        return max(0.0, total - self._points[-1][1]) / r
-
-
-def _eta_text(eta_s: float | None) -> str:
-    return "ETA     ? s" if eta_s is None else f"ETA {eta_s:6.0f} s"
-
-
-class Progress:
-    """Progress line on stderr: sim time, real-time factor, ETA (from recent progress)."""
-
-    def __init__(self, total_s: float | None, stream=None, enabled: bool = True):
-        self.total_s = total_s
-        self.stream = stream or sys.stderr
-        self.enabled = enabled
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.t0 = time.perf_counter()
-        self._last = 0.0
-        self._last_pct = -10
-        self.recent = RecentRate()
-
-    def __call__(self, loop: FlightLoop) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        sim = loop.time_s
-        self.recent.add(now, sim)
-        if self.tty and now - self._last < 0.25:
-            return
-        self._last = now
-        wall = now - self.t0
-        rtf = sim / wall if wall > 0 else 0.0
-        if self.total_s:
-            frac = min(1.0, sim / self.total_s)
-            bar = "#" * int(30 * frac)
-            line = (f"[{bar:<30}] {frac * 100:5.1f}%  sim {sim:8.1f}/{self.total_s:.0f} s  {rtf:6.1f}x real time  "
-                    f"{_eta_text(self.recent.eta_s(self.total_s))}")
-            pct = int(frac * 100)
-            if not self.tty and pct < self._last_pct + 10:
-                return
-            self._last_pct = pct
-        else:
-            line = f"sim {sim:8.1f} s  {rtf:6.1f}x real time"
-        self._write(("\r" + line) if self.tty else (line + "\n"))
-
-    def _write(self, text: str) -> None:
-        try:
-            self.stream.write(text)
-            self.stream.flush()
-        except OSError:  # stderr closed (a pipe whose reader left): the flight goes on, silently
-            self.enabled = False
-
-    def done(self) -> None:
-        if self.enabled and self.tty:
-            self._write("\n")
-
-
-class ProgressBar:
-    """Progress line on stderr for work measured in seconds of flight (replays)."""
-
-    def __init__(self, stream=None, enabled: bool = True, what: str = ""):
-        self.stream = stream or sys.stderr
-        self.enabled = enabled
-        self.what = what
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.t0 = time.perf_counter()
-        self._last = 0.0
-        self._last_pct = -10
-        self._shown = False
-        self.recent = RecentRate()
-
-    def update(self, done_s: float, total_s: float) -> None:
-        if not self.enabled or total_s <= 0:
-            return
-        now = time.perf_counter()
-        self.recent.add(now, done_s)
-        frac = min(1.0, done_s / total_s)
-        pct = int(frac * 100)
-        if self.tty and now - self._last < 0.25 and frac < 1.0:
-            return
-        if not self.tty and pct < self._last_pct + 10:
-            return
-        self._last, self._last_pct = now, pct
-        wall = now - self.t0
-        rate = done_s / wall if wall > 0 else 0.0
-        line = (f"{self.what} [{'#' * int(30 * frac):<30}] {frac * 100:5.1f}%  flight {done_s:8.0f}/{total_s:.0f} s  "
-                f"{rate:8.0f}x real time  {_eta_text(self.recent.eta_s(total_s))}").lstrip()
-        self._write(("\r" + line) if self.tty else (line + "\n"))
-        self._shown = True
-
-    _write = Progress._write
-
-    def done(self) -> None:
-        if self.enabled and self.tty and self._shown:
-            self._write("\n")
 
 
 def flight_header(scenario, seeds: dict[str, int]) -> dict:
@@ -251,8 +120,6 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
     stats : dict
         ``wall_s``, ``sim_s``, ``steps``.
     """
-    from .flightfile import BackgroundFlightWriter, FlightWriter
-
     # a signal while setting up (before the loop can end cleanly) leaves no file behind
     pending: list[int] = []
     old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -288,7 +155,7 @@ def _fly(scenario, output: Path, pending: list[int], *, progress, background_wri
     if "duration_s" in scenario.overrides:
         loop.duration_from = f"--duration {scenario.duration_s:g}"
     loop.mark("start", f"{scenario.name}: {scenario.aircraft}, {scenario.duration_s:.0f} s")
-    bar = Progress(scenario.duration_s, enabled=progress)
+    bar = ProgressBar(scenario.duration_s, enabled=progress)
     if pending:  # signalled while the writer started: end at once, the file saved as for any signal
         loop.stop("interrupted", f"signal {signal.Signals(pending[0]).name}")
 

@@ -1,5 +1,9 @@
 """The Rerun viewer of a flight: the one module of flightnav that imports rerun.
 
+What it shows (entity names, units, colours) and the rerun-free helpers it sends with
+(decimation, growing tracks, 3-sigma bounds) are in :mod:`app.viewerlayout`; a made-up
+flight to feed it is in :mod:`app.demoflight` (``python bench/viewer_demo.py``).
+
 :class:`Viewer` takes a flight's data in blocks (arrays over time, as the flight loop and a
 replay produce them), lays it out in a blueprint sent at start, and sends it to an ``.rrd``
 file and/or a spawned Rerun viewer (docs/viewer.md has the entity tree and the layout):
@@ -44,7 +48,7 @@ import shutil
 import socket
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,8 +59,36 @@ import rerun.blueprint as rrb
 
 from flightnav import assets
 from flightnav.nav import earth
-from flightnav.nav import errorstate as ES
 from flightnav.nav.attitude import dcm_to_q, q_mult
+
+from .text import one_line
+from .viewerlayout import (
+    C_AXES,
+    C_EST,
+    C_FIX,
+    C_SOL,
+    C_TRUE,
+    CONTROL_SERIES,
+    DEFAULT_PORT,
+    ERROR_GROUPS,
+    ERROR_SERIES,
+    GLTF_TO_RFU,
+    INNOVATION_SERIES,
+    RFU_AXES,
+    SENSOR_UNITS,
+    SOLUTIONS,
+    TIMELINE,
+    Decimator,
+    GrowingSet,
+    ViewerError,
+    ViewerSpawnError,
+    as_f64,
+    check_len,
+    darker,
+    lighter,
+    plus_minus,
+    sigma3_from_filter,
+)
 
 __all__ = [
     "SOLUTIONS",
@@ -67,155 +99,6 @@ __all__ = [
     "build_blueprint",
     "sigma3_from_filter",
 ]
-
-#: The one timeline: simulated time, seconds (stored as a duration).
-TIMELINE = "sim_time"
-#: Navigation solutions shown next to the truth: entity name -> label.
-SOLUTIONS = {"sins": "SINS", "sins_bdii": "SINS/BDII"}
-#: Default Rerun viewer port (rerun's own default).
-DEFAULT_PORT = 9876
-
-# Colours (sRGB).
-C_TRUE = (235, 235, 235)
-C_SOL = {"sins": (240, 90, 60), "sins_bdii": (60, 150, 255)}
-C_FIX = (255, 205, 40)
-C_EST = (60, 150, 255)
-C_AXES = ((230, 80, 80), (90, 200, 90), (80, 140, 255), (220, 200, 60))
-
-#: Plot units: name -> (factor from SI, label).
-ARCMIN = 180.0 / math.pi * 60.0
-DEG_PER_H = 180.0 / math.pi * 3600.0
-MICRO_G = 1e6 / earth.G0
-
-_ENU = ("east", "north", "up")
-_RFU = ("right", "forward", "up")
-#: Error groups: key of the errors dict (:class:`nav.metrics.NavError` fields) -> (entity, factor, unit).
-ERROR_GROUPS = {
-    "d_enu_m": ("position", 1.0, "m"),
-    "dv_enu_m_s": ("velocity", 1.0, "m/s"),
-    "phi_rad": ("attitude", ARCMIN, "arcmin"),
-}
-#: Series (scalar columns) of each error entity, in order.
-ERROR_SERIES = {"position": ("horizontal",) + _ENU, "velocity": _ENU, "attitude": _ENU}
-INNOVATION_SERIES = ("pos east", "pos north", "pos up", "vel east", "vel north", "vel up")
-CONTROL_SERIES = ("roll", "pitch", "rudder", "throttle")
-SENSOR_UNITS = {"gyro": (DEG_PER_H, "deg/h"), "acc": (MICRO_G, "ug")}
-
-#: glTF axes (X left, Y up, Z forward) to body RFU: x_RFU = M @ X_gltf (see assets/meshes/README.md).
-GLTF_TO_RFU = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
-
-
-class ViewerError(Exception):
-    """The viewer cannot do what was asked; the message is one line."""
-
-
-class ViewerSpawnError(ViewerError):
-    """The Rerun viewer could not be started; the message is one line saying why.
-
-    Nothing was recorded by the failed :class:`Viewer`; make a new one without ``spawn`` to
-    keep recording to the file.
-    """
-
-
-# --------------------------------------------------------------------------------------------
-# Helpers
-# --------------------------------------------------------------------------------------------
-
-
-def _one_line(text: object) -> str:
-    lines = [s.strip() for s in str(text).strip().splitlines() if s.strip()]
-    return lines[0] if lines else type(text).__name__
-
-
-def _lighter(c, f=0.55):
-    return tuple(int(round(v + (255 - v) * f)) for v in c)
-
-
-def _darker(c, f=0.45):
-    return tuple(int(round(v * (1.0 - f))) for v in c)
-
-
-def _f64(a, name: str, width: int | None = None) -> np.ndarray:
-    a = np.asarray(a, dtype=float)
-    if width is None:
-        a = a.reshape(-1)
-    else:
-        a = a.reshape(-1, width) if a.ndim == 1 and a.size == width else a
-        if a.ndim != 2 or a.shape[1] != width:
-            raise ValueError(f"{name} must have shape (n, {width}), got {a.shape}")
-    return a
-
-
-def _check_len(n: int, **arrays) -> None:
-    for name, a in arrays.items():
-        if a is not None and len(a) != n:
-            raise ValueError(f"{name} has {len(a)} rows, the time array {n}")
-
-
-def _pm(s: np.ndarray) -> np.ndarray:
-    """(n, k) bounds -> (n, 2k) columns ``+s0, -s0, +s1, -s1, ...``."""
-    return np.stack([s, -s], axis=-1).reshape(len(s), 2 * s.shape[1])
-
-
-def sigma3_from_filter(sigma, lat, h) -> dict[str, np.ndarray]:
-    """3-sigma bounds for :meth:`Viewer.log_errors` and :meth:`Viewer.log_sensor_errors`.
-
-    Parameters
-    ----------
-    sigma : (n, 15)
-        Posterior 1-sigma of the 15 error states (``nav.integration.FilterEpochs.sigma``,
-        state units: rad, m/s, rad, rad, m, rad/s, m/s^2).
-    lat, h : (n,)
-        Latitude (rad) and height (m) at the same epochs (to turn dlat, dlon into metres).
-
-    Returns
-    -------
-    dict
-        ``d_enu_m`` (n, 3) m, ``dv_enu_m_s`` (n, 3) m/s, ``phi_rad`` (n, 3) rad,
-        ``gyro_b`` (n, 3) rad/s, ``acc_b`` (n, 3) m/s^2: three times the 1-sigma values.
-    """
-    s = np.asarray(sigma, dtype=float).reshape(-1, ES.N_STATES)
-    lat = np.asarray(lat, dtype=float).reshape(-1)
-    h = np.asarray(h, dtype=float).reshape(-1)
-    R_M, R_N = earth.radii(lat)
-    pos = np.stack([s[:, ES.DLON] * (R_N + h) * np.cos(lat), s[:, ES.DLAT] * (R_M + h), s[:, ES.DH]], axis=-1)
-    return {
-        "d_enu_m": 3.0 * pos,
-        "dv_enu_m_s": 3.0 * s[:, ES.VEL],
-        "phi_rad": 3.0 * s[:, ES.ATT],
-        "gyro_b": 3.0 * s[:, ES.GYRO],
-        "acc_b": 3.0 * s[:, ES.ACC],
-    }
-
-
-class _Decimator:
-    """Keeps samples at least ``1/hz`` apart (less 1 us of slack for float times), across calls.
-
-    Times must be non-decreasing from call to call. A regular feed at a multiple of ``hz``
-    keeps every k-th sample; any 1 s window then holds at most ``hz`` rows.
-    """
-
-    SLACK_S = 1e-6
-
-    def __init__(self, hz: float | None):
-        self.dt = 1.0 / float(hz) if hz else 0.0
-        self.next = -math.inf
-
-    def select(self, t: np.ndarray) -> np.ndarray:
-        n = t.size
-        if n == 0:
-            return np.zeros(0, dtype=np.int64)
-        if self.dt <= 0.0:
-            return np.arange(n)
-        out = []
-        nxt = self.next
-        i = int(np.searchsorted(t, nxt - self.SLACK_S, side="left"))
-        while i < n:  # one searchsorted per kept row: ~decimate_hz per simulated second
-            out.append(i)
-            nxt = float(t[i]) + self.dt
-            i = max(i + 1, int(np.searchsorted(t, nxt - self.SLACK_S, side="left")))
-        self.next = nxt
-        return np.asarray(out, dtype=np.int64)
 
 
 class _Columns:
@@ -256,71 +139,6 @@ class _Columns:
             raise AssertionError(self.kind)
         rec.send_columns(path, indexes=index, columns=columns)
         return len(t)
-
-
-class _Growing:
-    """A set of positions that only grows (a track, the fixes), sent with bounded cost.
-
-    New points go to ``PATH/tail`` (re-sent at every flush, at most ~``piece`` points); once
-    ``piece`` points have gathered they are committed to a binary counter of entities
-    ``PATH/l00, PATH/l01, ...``: level k holds 2^k pieces, merging into the next level like
-    a carry, and the emptied levels are cleared. Each entity shows its latest value, so at any
-    point of the timeline the union of the entities is the set up to that time.
-    """
-
-    def __init__(self, path: str, make: Callable[[np.ndarray], Any], piece: int, line: bool, dim: int):
-        self.path = path
-        self.make = make
-        self.piece = max(2, int(piece))
-        self.line = line
-        self.dim = dim
-        self.levels: list[np.ndarray | None] = []
-        self.tail: list[np.ndarray] = []
-        self.n_tail = 0
-        self.joint: np.ndarray | None = None
-        self.t_last = 0.0
-        self.dirty = False
-
-    def add(self, t: np.ndarray, pts: np.ndarray) -> None:
-        if len(pts):
-            self.tail.append(pts)
-            self.n_tail += len(pts)
-            self.t_last = float(t[-1])
-            self.dirty = True
-
-    def drain(self, log: Callable[[str, float, Any], None]) -> None:
-        if not self.dirty:
-            return
-        self.dirty = False
-        new = np.concatenate(self.tail)
-        if self.line and self.joint is not None:
-            new = np.vstack([self.joint[None, :], new])
-        t = self.t_last
-        empty = np.zeros((0, self.dim))
-        if self.n_tail < self.piece:
-            log(f"{self.path}/tail", t, self.make(new))
-            return
-        self.joint = new[-1].copy()
-        self.tail = []
-        self.n_tail = 0
-        carry = new
-        i = 0
-        while True:
-            if i == len(self.levels):
-                self.levels.append(None)
-            older = self.levels[i]
-            if older is None:
-                self.levels[i] = carry
-                log(f"{self.path}/l{i:02d}", t, self.make(carry))
-                break
-            carry = np.vstack([older, carry[1:] if self.line else carry])
-            self.levels[i] = None
-            log(f"{self.path}/l{i:02d}", t, self.make(empty))
-            i += 1
-        log(f"{self.path}/tail", t, self.make(empty))
-
-    def entity_paths(self) -> list[str]:
-        return [f"{self.path}/tail"] + [f"{self.path}/l{i:02d}" for i in range(len(self.levels))]
 
 
 # --------------------------------------------------------------------------------------------
@@ -395,7 +213,7 @@ def build_blueprint(solutions: Mapping[str, str] = SOLUTIONS, *, chase_eye=(-450
         active_tab=0,
     )
     sensor_views = []
-    for k, ax in enumerate(_RFU):
+    for k, ax in enumerate(RFU_AXES):
         for sensor, (_, unit) in SENSOR_UNITS.items():
             name = "gyro" if sensor == "gyro" else "accelerometer"
             sensor_views.append(_series_view(f"sensors/{sensor}/estimated", k, 3,
@@ -568,8 +386,8 @@ class Viewer:
         rec.send_blueprint(build_blueprint(self.solutions, chase_eye=chase_eye, map_zoom=map_zoom))
 
         self._cols: dict[str, _Columns] = {}
-        self._dec: dict[str, _Decimator] = {}
-        self._growing: dict[str, _Growing] = {}
+        self._dec: dict[str, Decimator] = {}
+        self._growing: dict[str, GrowingSet] = {}
         self._t_max: float | None = None
         self._t_flushed: float | None = None
         self._wall_flushed = time.monotonic()
@@ -591,7 +409,7 @@ class Viewer:
         try:
             rr.spawn(port=port, connect=False, recording=rec, hide_welcome_screen=True)
         except Exception as exc:  # rerun raises RuntimeError with a multi-line text
-            raise ViewerSpawnError(f"cannot start the Rerun viewer: {_one_line(exc)}") from None
+            raise ViewerSpawnError(f"cannot start the Rerun viewer: {one_line(exc)}") from None
         deadline = time.monotonic() + 2.0
         while True:
             try:
@@ -599,7 +417,8 @@ class Viewer:
                     return
             except OSError:
                 if time.monotonic() > deadline:
-                    raise ViewerSpawnError(f"cannot start the Rerun viewer: it exited or is not listening on port {port}") from None
+                    raise ViewerSpawnError("cannot start the Rerun viewer: it exited or is not listening on "
+                                           f"port {port}") from None
                 time.sleep(0.05)
 
     def _log_static(self, mesh: Path) -> None:
@@ -620,14 +439,14 @@ class Viewer:
             for group, series in ERROR_SERIES.items():
                 p = f"errors/{sol}/{group}"
                 self._style(p, [c] * len(series), [f"{label} {a}" for a in series], [1.5] * len(series))
-                self._sigma_style(p, series, _lighter(c, 0.35))
+                self._sigma_style(p, series, lighter(c, 0.35))
         for sensor in SENSOR_UNITS:
-            self._style(f"sensors/{sensor}/true", [C_TRUE] * 3, [f"true {a}" for a in _RFU], [1.5] * 3)
-            self._style(f"sensors/{sensor}/estimated", [C_EST] * 3, [f"estimated {a}" for a in _RFU], [1.5] * 3)
-            self._sigma_style(f"sensors/{sensor}/estimated", _RFU, _darker(C_EST, 0.3))
+            self._style(f"sensors/{sensor}/true", [C_TRUE] * 3, [f"true {a}" for a in RFU_AXES], [1.5] * 3)
+            self._style(f"sensors/{sensor}/estimated", [C_EST] * 3, [f"estimated {a}" for a in RFU_AXES], [1.5] * 3)
+            self._sigma_style(f"sensors/{sensor}/estimated", RFU_AXES, darker(C_EST, 0.3))
         c = C_SOL["sins_bdii"]
         self._style("filter/innovation", [c] * 6, list(INNOVATION_SERIES), [1.5] * 6)
-        self._sigma_style("filter/innovation", INNOVATION_SERIES, _lighter(c, 0.35))
+        self._sigma_style("filter/innovation", INNOVATION_SERIES, lighter(c, 0.35))
         self._style("pilot/controls", list(C_AXES), list(CONTROL_SERIES), [1.5] * 4)
 
     def _sigma_style(self, entity: str, series, color) -> None:
@@ -664,32 +483,32 @@ class Viewer:
             c = self._cols[path] = _Columns(kind)
         return c
 
-    def _decimator(self, key: str, hz: float | None) -> _Decimator:
+    def _decimator(self, key: str, hz: float | None) -> Decimator:
         d = self._dec.get(key)
         if d is None:
-            d = self._dec[key] = _Decimator(hz)
+            d = self._dec[key] = Decimator(hz)
         return d
 
-    def _grow(self, path: str, kind: str, color) -> _Growing:
+    def _grow(self, path: str, kind: str, color) -> GrowingSet:
         g = self._growing.get(path)
         if g is None:
             radius = rr.Radius.ui_points(1.5)
             if kind == "line3d":
                 def make(p, c=color):
                     return rr.LineStrips3D([p] if len(p) else [], colors=[c], radii=[radius])
-                g = _Growing(path, make, self.piece, True, 3)
+                g = GrowingSet(path, make, self.piece, True, 3)
             elif kind == "points3d":
                 def make(p, c=color):
                     return rr.Points3D(p, colors=[c], radii=[rr.Radius.ui_points(2.0)])
-                g = _Growing(path, make, self.piece, False, 3)
+                g = GrowingSet(path, make, self.piece, False, 3)
             elif kind == "geoline":
                 def make(p, c=color):
                     return rr.GeoLineStrings(lat_lon=[p] if len(p) else [], colors=[c], radii=[rr.Radius.ui_points(2.5)])
-                g = _Growing(path, make, self.piece, True, 2)
+                g = GrowingSet(path, make, self.piece, True, 2)
             else:
                 def make(p, c=color):
                     return rr.GeoPoints(lat_lon=p, colors=[c], radii=[rr.Radius.ui_points(1.0)])
-                g = _Growing(path, make, self.piece, False, 2)
+                g = GrowingSet(path, make, self.piece, False, 2)
             self._growing[path] = g
         return g
 
@@ -720,10 +539,10 @@ class Viewer:
         ``t_s`` (n,) s; ``lat, lon`` (n,) rad; ``h`` (n,) m; ``q_nb`` (n, 4) wxyz.
         """
         self._check_open()
-        t = _f64(t_s, "t_s")
-        lat, lon, h = _f64(lat, "lat"), _f64(lon, "lon"), _f64(h, "h")
-        q = _f64(q_nb, "q_nb", 4)
-        _check_len(len(t), lat=lat, lon=lon, h=h, q_nb=q)
+        t = as_f64(t_s, "t_s")
+        lat, lon, h = as_f64(lat, "lat"), as_f64(lon, "lon"), as_f64(h, "h")
+        q = as_f64(q_nb, "q_nb", 4)
+        check_len(len(t), lat=lat, lon=lon, h=h, q_nb=q)
         i = self._decimator("truth", self.decimate_hz).select(t)
         if i.size:
             qq = self._attitude(lat[i], lon[i], q[i])
@@ -741,9 +560,9 @@ class Viewer:
         """A navigation solution's track (``name`` one of ``solutions``, e.g. ``"sins"``)."""
         self._check_open()
         self._check_solution(name)
-        t = _f64(t_s, "t_s")
-        lat, lon, h = _f64(lat, "lat"), _f64(lon, "lon"), _f64(h, "h")
-        _check_len(len(t), lat=lat, lon=lon, h=h)
+        t = as_f64(t_s, "t_s")
+        lat, lon, h = as_f64(lat, "lat"), as_f64(lon, "lon"), as_f64(h, "h")
+        check_len(len(t), lat=lat, lon=lon, h=h)
         j = self._decimator(f"track/{name}", self.track_hz).select(t)
         if j.size:
             c = C_SOL.get(name, (200, 120, 255))
@@ -772,40 +591,40 @@ class Viewer:
         """
         self._check_open()
         self._check_solution(name)
-        t = _f64(t_s, "t_s")
+        t = as_f64(t_s, "t_s")
         i = self._decimator(f"errors/{name}", self.decimate_hz).select(t)
-        for key, (group, k, _) in ERROR_GROUPS.items():
+        for key, (group, unit, _) in ERROR_GROUPS.items():
             e = errors.get(key) if isinstance(errors, Mapping) else getattr(errors, key, None)
             if e is None:
                 continue
-            e = _f64(e, f"errors[{key!r}]", 3)
-            _check_len(len(t), **{f"errors[{key!r}]": e})
-            e = e[i] * k
+            e = as_f64(e, f"errors[{key!r}]", 3)
+            check_len(len(t), **{f"errors[{key!r}]": e})
+            e = e[i] / unit
             if group == "position":
                 e = np.column_stack([np.hypot(e[:, 0], e[:, 1]), e])
             self._scalars(f"errors/{name}/{group}", t[i], e)
         if sigma3 is not None:
-            ts = t if sigma_t_s is None else _f64(sigma_t_s, "sigma_t_s")
+            ts = t if sigma_t_s is None else as_f64(sigma_t_s, "sigma_t_s")
             js = self._decimator(f"sigma/{name}", self.decimate_hz).select(ts)
-            for key, (group, k, _) in ERROR_GROUPS.items():
+            for key, (group, unit, _) in ERROR_GROUPS.items():
                 sg = sigma3.get(key) if isinstance(sigma3, Mapping) else getattr(sigma3, key, None)
                 if sg is None:
                     continue
-                sg = _f64(sg, f"sigma3[{key!r}]", 3)
-                _check_len(len(ts), **{f"sigma3[{key!r}]": sg})
-                sg = np.abs(sg[js]) * k
+                sg = as_f64(sg, f"sigma3[{key!r}]", 3)
+                check_len(len(ts), **{f"sigma3[{key!r}]": sg})
+                sg = np.abs(sg[js]) / unit
                 if group == "position":
                     sg = np.column_stack([np.hypot(sg[:, 0], sg[:, 1]), sg])
-                self._scalars(f"errors/{name}/{group}/sigma3", ts[js], _pm(sg))
+                self._scalars(f"errors/{name}/{group}/sigma3", ts[js], plus_minus(sg))
         self._seen(t)
 
     def log_fixes(self, t_s, lat, lon, h, valid=None) -> None:
         """BDII fixes (only the valid ones are drawn), in the 3D view and on the map."""
         self._check_open()
-        t = _f64(t_s, "t_s")
-        lat, lon, h = _f64(lat, "lat"), _f64(lon, "lon"), _f64(h, "h")
+        t = as_f64(t_s, "t_s")
+        lat, lon, h = as_f64(lat, "lat"), as_f64(lon, "lon"), as_f64(h, "h")
         ok = np.ones(len(t), dtype=bool) if valid is None else np.asarray(valid, dtype=bool).reshape(-1)
-        _check_len(len(t), lat=lat, lon=lon, h=h, valid=ok)
+        check_len(len(t), lat=lat, lon=lon, h=h, valid=ok)
         ok &= np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
         if ok.any():
             self._grow("world/fixes", "points3d", C_FIX).add(t[ok], self.enu(lat[ok], lon[ok], h[ok]))
@@ -820,16 +639,16 @@ class Viewer:
         Plotted in deg/h and micro-g.
         """
         self._check_open()
-        t = _f64(t_s, "t_s")
+        t = as_f64(t_s, "t_s")
         i = self._decimator("sensors", self.decimate_hz).select(t)
         for sensor, est, true, sig in (("gyro", est_gyro, true_gyro, sigma3_gyro), ("acc", est_acc, true_acc, sigma3_acc)):
-            k = SENSOR_UNITS[sensor][0]
+            unit = SENSOR_UNITS[sensor][0]
             arrays = {}
             for role, arr in (("estimated", est), ("true", true), ("sigma3", sig)):
                 if arr is not None:
-                    arr = _f64(arr, f"{role}_{sensor}", 3)
-                    _check_len(len(t), **{f"{role}_{sensor}": arr})
-                    arrays[role] = arr[i] * k
+                    arr = as_f64(arr, f"{role}_{sensor}", 3)
+                    check_len(len(t), **{f"{role}_{sensor}": arr})
+                    arrays[role] = arr[i] / unit
             for role in ("estimated", "true"):
                 if role in arrays:
                     self._scalars(f"sensors/{sensor}/{role}", t[i], arrays[role])
@@ -846,7 +665,7 @@ class Viewer:
         are all NaN (epochs without a fix) are skipped.
         """
         self._check_open()
-        t = _f64(t_s, "t_s")
+        t = as_f64(t_s, "t_s")
         v = np.asarray(innov, dtype=float)
         v = v.reshape(len(t), -1) if v.size else v.reshape(0, 6)
         m = v.shape[1]
@@ -862,15 +681,15 @@ class Viewer:
             s = None if s is None else np.column_stack([s, np.full((len(s), 3), np.nan)])
         self._scalars("filter/innovation", tt[i], v[i])
         if s is not None:
-            self._scalars("filter/innovation/sigma3", tt[i], _pm(3.0 * np.abs(s[i])))
+            self._scalars("filter/innovation/sigma3", tt[i], plus_minus(3.0 * np.abs(s[i])))
         self._seen(t)
 
     def log_controls(self, t_s, controls) -> None:
         """Pilot controls (n, 4): roll, pitch, rudder in [-1, 1], throttle in [0, 1]."""
         self._check_open()
-        t = _f64(t_s, "t_s")
-        c = _f64(controls, "controls", 4)
-        _check_len(len(t), controls=c)
+        t = as_f64(t_s, "t_s")
+        c = as_f64(controls, "controls", 4)
+        check_len(len(t), controls=c)
         i = self._decimator("controls", self.decimate_hz).select(t)
         self._scalars("pilot/controls", t[i], c[i])
         self._seen(t)
@@ -936,153 +755,3 @@ class Viewer:
         for g in self._growing.values():
             out.update(p for p in g.entity_paths() if p in self.stats.per_entity)
         return sorted(out)
-
-
-# --------------------------------------------------------------------------------------------
-# Demo and cost measurement: ``python -m flightnav.app.viewer demo|bench``
-# --------------------------------------------------------------------------------------------
-
-
-def synthetic_flight(duration_s: float = 120.0, rate_hz: float = 200.0, *, lat0_deg: float = 29.0,
-                     lon0_deg: float = -95.0, h0: float = 1000.0, radius_m: float = 1000.0, speed: float = 55.0,
-                     seed: int = 0) -> dict[str, Any]:
-    """A made-up flight for demos and tests: a steady right turn (coordinated, ~17 deg bank).
-
-    Returns arrays at ``rate_hz`` (``t, lat, lon, h, q_nb, controls``, the SINS with a
-    quadratic drift, the SINS/BDII with metre-level noise and its 3 sigma, the errors of
-    both), and at 1 Hz (``fix_*``, an outage from 40 % to 55 % of the flight, the sensor
-    errors and innovations).
-    """
-    from flightnav.nav.attitude import euler_to_q
-
-    rng = np.random.default_rng(seed)
-    n = int(round(duration_s * rate_hz))
-    t = np.arange(n) / rate_hz
-    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
-    w = speed / radius_m
-    psi = w * t
-    east, north = radius_m * (1.0 - np.cos(psi)), radius_m * np.sin(psi)
-    h = h0 + 2.0 * t  # climbing at 2 m/s
-    R_M, R_N = earth.radii(lat0)
-    lat = lat0 + north / (R_M + h)
-    lon = lon0 + east / ((R_N + h) * np.cos(lat))
-    roll = math.atan(speed * w / earth.G0) + 0.03 * np.sin(0.5 * t)
-    q = euler_to_q(np.stack([roll, 0.04 + 0.01 * np.sin(0.3 * t), np.mod(psi, 2 * np.pi)], -1))
-    # SINS: drifting errors; SINS/BDII: bounded errors, larger during the outage.
-    out0, out1 = 0.40 * duration_s, 0.55 * duration_s
-    outage = (t > out0) & (t < out1)
-    sig = 2.0 + 10.0 * np.exp(-t / 20.0) + np.where(outage, 0.3 * (t - out0), 0.0)
-    d_sins = np.stack([0.004 * t**2, -0.003 * t**2, 2.0 * np.sin(t / 30.0)], -1)
-    d_kf = sig[:, None] * (0.4 * np.sin(t[:, None] / [7.0, 9.0, 11.0]) + 0.05 * rng.normal(size=(n, 3)))
-    dv_sins = np.stack([0.008 * t, -0.006 * t, 0.05 * np.cos(t / 30.0)], -1)
-    sig_v = 0.05 + 0.3 * np.exp(-t / 20.0) + np.where(outage, 0.01 * (t - out0), 0.0)
-    dv_kf = sig_v[:, None] * (0.4 * np.sin(t[:, None] / [5.0, 6.0, 8.0]) + 0.1 * rng.normal(size=(n, 3)))
-    phi_sins = np.stack([2e-6 * t, -1.5e-6 * t, 6e-6 * t], -1)
-    sig_a = 1e-4 + 5e-4 * np.exp(-t / 60.0)
-    phi_kf = sig_a[:, None] * 0.5 * np.sin(t[:, None] / [11.0, 13.0, 17.0])
-
-    def offset(d, k=slice(None)):
-        return (lat[k] + d[:, 1] / (R_M + h[k]), lon[k] + d[:, 0] / ((R_N + h[k]) * np.cos(lat[k])), h[k] + d[:, 2])
-
-    tf = np.arange(0.0, duration_s, 1.0)
-    kf = np.minimum(np.searchsorted(t, tf), n - 1)
-    fix_lat, fix_lon, fix_h = offset(rng.normal(0.0, 3.0, (tf.size, 3)), kf)
-    fix_valid = ~outage[kf]
-    true_gyro = np.tile(np.radians([0.01, -0.008, 0.012]) / 3600.0, (tf.size, 1))
-    true_acc = np.tile(np.array([1.0, -0.7, 0.5]) * 1e-5 * earth.G0, (tf.size, 1))
-    conv = (1.0 - np.exp(-tf / 40.0))[:, None]
-    est_gyro = true_gyro * conv + rng.normal(0, 0.001 / DEG_PER_H, (tf.size, 3))
-    est_acc = true_acc * conv + rng.normal(0, 1.0 / MICRO_G, (tf.size, 3))
-    inn_sig = np.c_[np.tile(sig[kf, None], 3), np.tile(sig_v[kf, None] + 0.1, 3)]
-    innov = rng.normal(size=(tf.size, 6)) * inn_sig
-    innov[~fix_valid] = np.nan
-    controls = np.stack([0.05 * np.sin(t / 3.0), -0.1 + 0.05 * np.sin(t / 5.0), 0.02 * np.sin(t), np.full(n, 0.65)], -1)
-    return {
-        "t": t, "lat": lat, "lon": lon, "h": h, "q_nb": q, "controls": controls,
-        "sins": offset(d_sins), "sins_bdii": offset(d_kf),
-        "errors": {
-            "sins": {"d_enu_m": d_sins, "dv_enu_m_s": dv_sins, "phi_rad": phi_sins},
-            "sins_bdii": {"d_enu_m": d_kf, "dv_enu_m_s": dv_kf, "phi_rad": phi_kf},
-        },
-        "sigma3": {"d_enu_m": 3.0 * np.c_[sig, sig, 1.5 * sig], "dv_enu_m_s": 3.0 * np.tile(sig_v[:, None], 3),
-                   "phi_rad": 3.0 * np.tile(sig_a[:, None], 3)},
-        "tf": tf, "kf": kf, "fix_lat": fix_lat, "fix_lon": fix_lon, "fix_h": fix_h, "fix_valid": fix_valid,
-        "true_gyro": true_gyro, "est_gyro": est_gyro, "true_acc": true_acc, "est_acc": est_acc,
-        "sigma3_gyro": 3.0 * 0.004 / DEG_PER_H * np.exp(-tf / 60.0)[:, None] * np.ones(3),
-        "sigma3_acc": 3.0 * 5.0 / MICRO_G * np.exp(-tf / 60.0)[:, None] * np.ones(3),
-        "innov": innov, "innov_sigma": inn_sig,
-        "outage": (out0, out1),
-    }
-
-
-def feed(viewer: Viewer, f: Mapping[str, Any], block_s: float = 1.0, pair: int = 2) -> None:
-    """Send a :func:`synthetic_flight` to ``viewer`` in blocks of ``block_s``, as a live loop would.
-
-    The truth and controls go at the full rate, the solutions and errors at every
-    ``pair``-th sample (the SINS update rate), the 1 Hz series as they fall in each block.
-    """
-    t = f["t"]
-    edges = np.searchsorted(t, np.arange(0.0, t[-1] + block_s, block_s))
-    edges = np.append(np.unique(edges), len(t))
-    tf = f["tf"]
-    out0, out1 = f["outage"]
-    events = [(0.0, "start"), (out0, "BDII outage begins"), (out1, "BDII outage ends")]
-    for a, b in zip(edges[:-1], edges[1:]):
-        if b <= a:
-            continue
-        sl = slice(a, b)
-        tb = t[sl]
-        for te, text in events:
-            if tb[0] <= te <= tb[-1]:
-                viewer.log_event(te, text)
-        viewer.log_truth(tb, f["lat"][sl], f["lon"][sl], f["h"][sl], f["q_nb"][sl])
-        viewer.log_controls(tb, f["controls"][sl])
-        ps = slice(a + (pair - 1 - a % pair), b, pair)
-        fs = slice(np.searchsorted(tf, tb[0]), np.searchsorted(tf, tb[-1], side="right"))
-        for name in ("sins", "sins_bdii"):
-            la, lo, hh = f[name]
-            viewer.log_solution(name, t[ps], la[ps], lo[ps], hh[ps])
-            err = {k: v[ps] for k, v in f["errors"][name].items()}
-            if name == "sins_bdii":  # the filter's sigma comes at its epochs (1 Hz)
-                sig = {k: v[f["kf"][fs]] for k, v in f["sigma3"].items()}
-                viewer.log_errors(name, t[ps], err, sig, sigma_t_s=tf[fs])
-            else:
-                viewer.log_errors(name, t[ps], err)
-        if fs.stop > fs.start:
-            viewer.log_fixes(tf[fs], f["fix_lat"][fs], f["fix_lon"][fs], f["fix_h"][fs], f["fix_valid"][fs])
-            viewer.log_sensor_errors(tf[fs], f["est_gyro"][fs], f["true_gyro"][fs], f["est_acc"][fs], f["true_acc"][fs],
-                                     sigma3_gyro=f["sigma3_gyro"][fs], sigma3_acc=f["sigma3_acc"][fs])
-            viewer.log_innovations(tf[fs], f["innov"][fs], f["innov_sigma"][fs])
-
-
-def _main(argv=None) -> int:
-    import argparse
-
-    p = argparse.ArgumentParser(prog="python -m flightnav.app.viewer", description="Rerun viewer demo and cost measurement")
-    p.add_argument("command", choices=("demo", "bench"))
-    p.add_argument("rrd", nargs="?", default="viewer-demo.rrd", help="output .rrd (default viewer-demo.rrd)")
-    p.add_argument("--duration", type=float, default=120.0, help="simulated seconds (default 120)")
-    p.add_argument("--rate", type=float, default=200.0, help="truth rate, Hz (default 200)")
-    p.add_argument("--spawn", action="store_true", help="also spawn the viewer")
-    a = p.parse_args(argv)
-    f = synthetic_flight(a.duration, a.rate)
-    lat0, lon0, h0 = f["lat"][0], f["lon"][0], f["h"][0]
-    try:
-        v = Viewer(lat0, lon0, h0, spawn=a.spawn, rrd_path=a.rrd, recording_name=f"demo {a.duration:g} s")
-    except ViewerSpawnError as exc:
-        print(f"app.viewer: {exc}; recording to {a.rrd} only", file=sys.stderr)
-        v = Viewer(lat0, lon0, h0, rrd_path=a.rrd)
-    c0, w0 = time.process_time(), time.perf_counter()
-    feed(v, f)
-    v.close()
-    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    size = Path(a.rrd).stat().st_size
-    print(f"{a.rrd}: {a.duration:g} s simulated at {a.rate:g} Hz, {v.stats.rows_sent} series rows in "
-          f"{v.stats.flushes} flushes; CPU {cpu:.3f} s ({1e3 * cpu / a.duration:.2f} ms per simulated s, "
-          f"{100 * cpu / a.duration:.2f} % of a core in real time), wall {wall:.3f} s, file {size / 1e6:.2f} MB "
-          f"({size / a.duration * 3600 / 1e6:.0f} MB per simulated hour)")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(_main())

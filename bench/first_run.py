@@ -114,7 +114,7 @@ def main() -> int:
                 warm, warm_cpu, p_warm = _flightnav(tree, cache, _command(c, work, flight, a.duration, k), a.timeout)
                 row = rows[c]
                 for key, v in zip(keys, (cold, warm, cold_cpu, warm_cpu, p_cold.stderr.count(NOTE),
-                                         p_warm.stderr.count(NOTE))):
+                                         p_warm.stderr.count(NOTE)), strict=True):
                     row[key].append(v)
                 row["kernels"] = kernels
                 print(f"  {c:7s} repeat {r + 1}: cold {cold:6.1f} s ({cold_cpu:5.1f} s CPU), warm {warm:5.1f} s "

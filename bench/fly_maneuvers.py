@@ -137,7 +137,8 @@ def main(argv=None) -> int:
     if not args.quiet:
         close(st)
     done = src.index >= len(maneuvers)
-    print(f"end: {end[0]} ({end[1]}) at {st.t_s:.1f} s; maneuver list {'completed' if done else f'at #{src.index} of {len(maneuvers)}'}")
+    where = "completed" if done else f"at #{src.index} of {len(maneuvers)}"
+    print(f"end: {end[0]} ({end[1]}) at {st.t_s:.1f} s; maneuver list {where}")
     for key, what, unit, fmt in (("h", "altitude", "m", ".0f"), ("V", "airspeed", "m/s", ".1f"), ("roll", "bank", "deg", ".1f"),
                                  ("pitch", "pitch", "deg", ".1f"), ("nz", "load factor", "g", ".2f")):
         print(f"{what:>12s} {lo[key]:{fmt}} to {hi[key]:{fmt}} {unit}  (min at {t_lo[key]:.0f} s, max at {t_hi[key]:.0f} s)")

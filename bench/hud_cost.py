@@ -1,4 +1,4 @@
-"""Cost of drawing one HUD frame (``app.hud.Hud.draw``): median wall-clock ms per frame.
+"""Cost of drawing one HUD frame (``app.live.hud.Hud.draw``): median wall-clock ms per frame.
 
 Draws ``--frames`` frames of a flight that keeps changing (rolling through +-60 deg, pitching
 +-15 deg, turning, climbing and descending, the clock and errors running, so the text caches
@@ -30,7 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import pygame  # noqa: E402
 
-from flightnav.app.hud import Hud, HudState  # noqa: E402
+from flightnav.app.live.hud import Hud  # noqa: E402
+from flightnav.app.live.hudstate import HudState  # noqa: E402
 
 
 def state_at(i: int, fps: float, warning: bool, help_overlay: bool) -> HudState:
@@ -95,7 +96,8 @@ def main(argv=None) -> int:
     print(f"  wall ms/frame: median {med:.2f}  p90 {p90:.2f}  max {wall[-1] * 1e3:.2f}")
     print(f"  cpu  ms/frame: mean {sum(cpu) / len(cpu) * 1e3:.2f}")
     ok = med < a.target_ms
-    print(f"  target median < {a.target_ms:g} ms: {'met' if ok else 'NOT met'} ({med / (1e3 / fps) * 100:.0f}% of a 60 fps frame)")
+    share = med / (1e3 / fps) * 100
+    print(f"  target median < {a.target_ms:g} ms: {'met' if ok else 'NOT met'} ({share:.0f}% of a 60 fps frame)")
     pygame.quit()
     return 0 if ok else 1
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -67,7 +66,8 @@ def main() -> None:
         e = ends[:n_pairs]
         h_aid = truth["h_m"][e] if aid else np.empty(0)
         t0 = time.perf_counter()
-        K.sins_pairs(dth[: 2 * n_pairs], dv[: 2 * n_pairs], truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0], truth["v_n"][0], truth["q_nb"][0], ts, h_aid, pos, vel, quat)
+        K.sins_pairs(dth[: 2 * n_pairs], dv[: 2 * n_pairs], truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0],
+                     truth["v_n"][0], truth["q_nb"][0], ts, h_aid, pos, vel, quat)
         wall = time.perf_counter() - t0
         horiz, dvel, datt, dh = errors(truth, pos, vel, quat, e)
         res = {

@@ -27,7 +27,6 @@ import argparse
 import os
 import resource
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -88,7 +87,8 @@ def realtime_run(seconds: float, rrd: bool, tmp: Path) -> dict:
     s.run()
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     lags = sorted(s.lags)
-    p = lambda q: lags[min(len(lags) - 1, int(q * len(lags)))]
+    def p(q):
+        return lags[min(len(lags) - 1, int(q * len(lags)))]
     return {"max": lags[-1], "p99": p(0.99), "p50": p(0.5), "mean": statistics.fmean(lags), "frames": s.frames,
             "fps": s.frames / wall, "lost": s.results[0].lost_s, "wall": wall, "cpu_frac": cpu / wall,
             "over_20ms": sum(1 for x in lags if x >= 0.020)}

@@ -12,15 +12,16 @@ of a noisy machine hits them all) and reported as the median of the repeats:
     ``end_reason``, ``controls``, ``set_controls`` every 8th step of 200 Hz, JSBSim steps in
     between: the caches are cold), each call timed with ``time.perf_counter``; calls longer
     than ``PREEMPTED_S`` (the process was preempted; no call takes that long) are left
-    out. The same timing around :class:`~flightmodel.pilot.HandsOff` (a call that does
+    out. The same timing around :class:`~flightmodel.input_sources.HandsOff` (a call that does
     nothing) is shown as the floor of the timing itself.
 ``loop ratio``
     CPU time of :class:`app.loop.FlightLoop` (IMU synthesis, no sinks) with the pilot (and
     with ``HandsOff``) over the CPU time of the same number of bare ``fdm.run()`` calls.
 
 ``--baseline FILE[:CLASS]`` adds another pilot class to compare with (default class
-``VirtualPilot``), for instance a saved copy of an older ``flightmodel/pilot.py``, or
-``tests/test_pilot.py:_ReferencePilot`` (the control law as first written). It must take
+``VirtualPilot``), for instance a saved copy of an older ``flightmodel/pilot.py`` (the
+pure-Python law as first written is in the repository's history, ``_ReferencePilot`` of
+``tests/test_pilot.py`` before the golden traces replaced it). It must take
 ``VirtualPilot``'s constructor arguments.
 
     python bench/pilot_cost.py
@@ -44,7 +45,8 @@ ROOT = Path(__file__).resolve().parents[1]
 import numpy as np  # noqa: E402
 
 from flightnav.flightmodel.aircraft import Aircraft  # noqa: E402
-from flightnav.flightmodel.pilot import HandsOff, VirtualPilot  # noqa: E402
+from flightnav.flightmodel.input_sources import HandsOff  # noqa: E402
+from flightnav.flightmodel.pilot import VirtualPilot  # noqa: E402
 
 SCENARIO = "paper"
 SIM_HZ = 200

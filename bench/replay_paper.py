@@ -68,9 +68,10 @@ def main() -> None:
         ep = res.runs[0].ep
         hour = 3600.0
         t_ep = ep["t"]
-        from flightnav.nav import errorstate as E
-        from flightnav.nav import earth
         import numpy as np
+
+        from flightnav.nav import earth
+        from flightnav.nav import errorstate as E
 
         R_M, R_N = earth.radii(res.lat_rad)
         e_h = np.hypot(ep["err"][:, E.DLON] * (R_N + res.h_m) * np.cos(res.lat_rad), ep["err"][:, E.DLAT] * (R_M + res.h_m))

@@ -102,7 +102,8 @@ def main() -> None:
             r["file_mb"] = out.stat().st_size / 1e6
             runs.append(r)
             print(f"run {i + 1}: pipeline {r['wall_s']:.1f} s, bare JSBSim {bares[-1]['wall_s']:.1f} s, "
-                  f"ratio {r['wall_s'] / bares[-1]['wall_s']:.2f} (loop alone, no file: {r['loop_only_wall_s'] / bares[-1]['wall_s']:.2f}), rss main {r['rss_main_mb']:.0f} MB writer {r['rss_writer_mb']:.0f} MB, "
+                  f"ratio {r['wall_s'] / bares[-1]['wall_s']:.2f} (loop alone, no file: {r['loop_only_wall_s'] / bares[-1]['wall_s']:.2f}), "
+                  f"rss main {r['rss_main_mb']:.0f} MB writer {r['rss_writer_mb']:.0f} MB, "
                   f"file {r['file_mb']:.0f} MB, exit {r['rc']}", flush=True)
     med = statistics.median
     res = {
@@ -111,8 +112,8 @@ def main() -> None:
         "repeats": args.repeat,
         "pipeline_wall_s": med(r["wall_s"] for r in runs),
         "bare_jsbsim_wall_s": med(b["wall_s"] for b in bares),
-        "ratio": med(r["wall_s"] / b["wall_s"] for r, b in zip(runs, bares)),
-        "loop_only_ratio": med(r["loop_only_wall_s"] / b["wall_s"] for r, b in zip(runs, bares)),
+        "ratio": med(r["wall_s"] / b["wall_s"] for r, b in zip(runs, bares, strict=True)),
+        "loop_only_ratio": med(r["loop_only_wall_s"] / b["wall_s"] for r, b in zip(runs, bares, strict=True)),
         "peak_rss_main_mb": max(r["rss_main_mb"] for r in runs),
         "peak_rss_writer_mb": max(r["rss_writer_mb"] for r in runs),
         "file_mb": runs[-1]["file_mb"],

@@ -6,7 +6,7 @@ ratios, each against the target the tests once asserted:
 ``viewer``
     CPU time (``time.process_time``: what other processes take is not counted) of feeding
     the synthetic 2-minute, 200 Hz flight of ``tests/test_viewer.py`` to a ``Viewer``
-    recording to a ``.rrd`` (``app.viewer.feed``, then ``close``), per simulated second.
+    recording to a ``.rrd`` (``app.demoflight.feed``, then ``close``), per simulated second.
     Target: under 50 ms per simulated second (5 % of a core at real time, a tenth of the live
     budget; docs/viewer.md gives the measured ~5 ms).
 ``pilot``
@@ -53,8 +53,9 @@ FIVE_HOURS_S = 5 * 3600.0
 
 def viewer_cost(repeat: int, duration_s: float = 120.0, rate_hz: float = 200.0) -> dict:
     from flightnav.app import viewer as V
+    from flightnav.app.demoflight import feed, synthetic_flight
 
-    f = V.synthetic_flight(duration_s, rate_hz)
+    f = synthetic_flight(duration_s, rate_hz)
     cpu = []
     flushes = 0
     with tempfile.TemporaryDirectory() as tmp:
@@ -62,7 +63,7 @@ def viewer_cost(repeat: int, duration_s: float = 120.0, rate_hz: float = 200.0) 
             path = Path(tmp) / f"flight{k}.rrd"
             v = V.Viewer(f["lat"][0], f["lon"][0], f["h"][0], rrd_path=path, recording_name="bench")
             c0 = time.process_time()
-            V.feed(v, f)
+            feed(v, f)
             v.close()
             cpu.append((time.process_time() - c0) / duration_s)
             flushes = v.stats.flushes

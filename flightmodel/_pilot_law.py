@@ -31,9 +31,11 @@ noise block, tremor coefficients for a new time step, the start of the next mane
 it return before the controller state changed (only a finished maneuver's own ``M_*``
 slots may have), with a status bit saying what is needed; Python does it and calls again,
 in the same tick. Protection engagements and releases are reported with status bits
-alongside valid controls, for the events. The arithmetic is that of the pure-Python law (the same IEEE operations in the same
-order, libm's ``sin``/``asin``/... as Python's ``math`` calls them, no fastmath), so the
-controls are bit-identical to it.
+alongside valid controls, for the events. The arithmetic is that of the pure-Python law it
+replaced (the same IEEE operations in the same order, libm's ``sin``/``asin``/... as
+Python's ``math`` calls them, no fastmath), so the controls are bit-identical to it: the
+golden traces of ``tests/data/pilot_golden.npz``, recorded from it, hold them. The rate
+limit (:func:`rate_limit`) and the clamp (:func:`clip`) are written once, here.
 """
 
 from __future__ import annotations
@@ -42,12 +44,13 @@ import math
 
 from numba import njit, types
 
-G = 9.80665  # m/s^2
+from flightnav.nav.units import DEG, G0
+
+G = G0  # m/s^2
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-_DEG = math.pi / 180.0
-I_PSI_LIM = 0.2 * _DEG  # rad/s, limit of the heading integrator
-ONE_DEG = 1.0 * _DEG  # rad, a turn ends this close to its heading
+I_PSI_LIM = 0.2 * DEG  # rad/s, limit of the heading integrator
+ONE_DEG = 1.0 * DEG  # rad, a turn ends this close to its heading
 
 # -- controller state --------------------------------------------------------------------
 S_T = 0  # s, time of the last tick
@@ -224,6 +227,29 @@ _NO_CONTROLS = (0.0, 0.0, 0.0, 0.0)
 
 
 @njit(cache=True)
+def rate_limit(held, target, max_step):
+    """``held`` moved toward ``target`` by at most ``max_step`` (>= 0): the rate limit of
+    every stick and of the vertical-speed command (``held + -max_step`` is
+    ``held - max_step``: the same IEEE operation)."""
+    y = target - held
+    if y > max_step:
+        return held + max_step
+    if y < -max_step:
+        return held + -max_step
+    return held + y
+
+
+@njit(cache=True)
+def clip(v, lo, hi):
+    """``v`` kept in ``[lo, hi]`` (``hi`` tested first; NaN stays NaN)."""
+    if v > hi:
+        return hi
+    if v < lo:
+        return lo
+    return v
+
+
+@njit(cache=True)
 def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
     """One pilot tick of the control law (see :mod:`flightmodel.pilot` for the loops).
 
@@ -396,33 +422,21 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
         rate_c = x[G_K_PSI] * e_psi + i_psi
         if -0.05 < e_psi < 0.05:
             i_psi += x[G_KI_PSI] * e_psi * dt
-            if i_psi > I_PSI_LIM:
-                i_psi = I_PSI_LIM
-            elif i_psi < -I_PSI_LIM:
-                i_psi = -I_PSI_LIM
+            i_psi = clip(i_psi, -I_PSI_LIM, I_PSI_LIM)
             x[S_I_PSI] = i_psi
         phi_c += math.atan(V * rate_c / G)
-    if phi_c > bank_lim:
-        phi_c = bank_lim
-    elif phi_c < -bank_lim:
-        phi_c = -bank_lim
+    phi_c = clip(phi_c, -bank_lim, bank_lim)
 
     # -- bank -> roll stick -----------------------------------------------------------------
     scale = (x[G_V_REF] / V) ** x[G_SPEED_EXP]
     e_phi = phi_c - phi
     p_c = x[G_K_BANK] * e_phi
-    if p_c > x[G_P_MAX]:
-        p_c = x[G_P_MAX]
-    elif p_c < x[G_N_P_MAX]:
-        p_c = x[G_N_P_MAX]
+    p_c = clip(p_c, x[G_N_P_MAX], x[G_P_MAX])
     i_roll = x[S_I_ROLL]
     roll_raw = x[G_ROLL_STICK_PER_P] * scale * (p_c + x[G_K_P] * (p_c - p)) + i_roll
     if -0.1 < e_phi < 0.1 and -0.9 < roll_raw < 0.9:
         i_roll += x[G_KI_BANK] * e_phi * dt
-        if i_roll > 0.3:
-            i_roll = 0.3
-        elif i_roll < -0.3:
-            i_roll = -0.3
+        i_roll = clip(i_roll, -0.3, 0.3)
         x[S_I_ROLL] = i_roll
 
     # -- speed target, kept inside the protection limits (5 and 8 m/s calibrated) ----------
@@ -461,10 +475,7 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
             y = -math.sqrt(x[G_N_VS_ACC16] * e_h)
             if vs_c < y:
                 vs_c = y
-        if vs_c > vs_lim:
-            vs_c = vs_lim
-        elif vs_c < -vs_lim:
-            vs_c = -vs_lim
+        vs_c = clip(vs_c, -vs_lim, vs_lim)
         # energy: give up climb (descent) rate when the speed falls (rises) too far
         dv = spd - V
         m = x[G_SPEED_MARGIN] * spd
@@ -475,21 +486,11 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
         elif vs_c < 0.0 and dv < -1.5 * m:
             f = 1.0 - (-dv - 1.5 * m) / (1.5 * m)
             vs_c *= f if f > 0.0 else 0.0
-        vs_cmd = x[S_VS_CMD]
-        d = x[G_VS_ACCEL] * dt  # vertical acceleration limit: smooth pitch-overs
-        y = vs_c - vs_cmd
-        if y > d:
-            vs_c = vs_cmd + d
-        elif y < -d:
-            vs_c = vs_cmd + -d
-        else:
-            vs_c = vs_cmd + y
+        # vertical acceleration limit: smooth pitch-overs
+        vs_c = rate_limit(x[S_VS_CMD], vs_c, x[G_VS_ACCEL] * dt)
         if pitch_add == 0.0:  # ... that does not run away from what the aircraft achieves
             vs_track = x[G_VS_TRACK]
-            if vs_c > vs + vs_track:
-                vs_c = vs + vs_track
-            elif vs_c < vs - vs_track:
-                vs_c = vs - vs_track
+            vs_c = clip(vs_c, vs - vs_track, vs + vs_track)
             vs_base = vs_c
             x[S_VS_CMD] = vs_c
         else:  # pitch excitation on top of the path: do not fight it
@@ -502,39 +503,27 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
         base = math.asin(y) + off_lp + x[G_K_VS] * (vs_c - vs) / V
         if x[S_PITCH_MODE_PREV] != 0.0:  # bumpless transfer from pitch hold
             i_vs = x[S_THETA_C] - base
-            if i_vs > 0.15:
-                i_vs = 0.15
-            elif i_vs < -0.15:
-                i_vs = -0.15
+            i_vs = clip(i_vs, -0.15, 0.15)
             x[S_PITCH_MODE_PREV] = 0.0
         else:
             i_vs = x[S_I_VS]
         theta_c = base + i_vs
         if x[G_PITCH_MIN] < theta_c < x[G_PITCH_MAX] and not (prot_low or prot_high):
             i_vs += x[G_KI_VS] * (vs_c - vs) / V * dt
-            if i_vs > 0.15:
-                i_vs = 0.15
-            elif i_vs < -0.15:
-                i_vs = -0.15
+            i_vs = clip(i_vs, -0.15, 0.15)
         x[S_I_VS] = i_vs
     # nose down from 3 m/s above the low limit, nose up from 5 m/s below the high one
     if low > -3.0:
         theta_c -= x[G_K_PROT] * (low + 3.0)
     elif high > -5.0:
         theta_c += x[G_K_PROT] * (high + 5.0)
-    if theta_c > x[G_PITCH_MAX]:
-        theta_c = x[G_PITCH_MAX]
-    elif theta_c < x[G_PITCH_MIN]:
-        theta_c = x[G_PITCH_MIN]
+    theta_c = clip(theta_c, x[G_PITCH_MIN], x[G_PITCH_MAX])
     x[S_THETA_C] = theta_c
 
     # -- pitch -> pitch stick ---------------------------------------------------------------
     e_th = theta_c - theta
     q_c = x[G_K_THETA] * e_th
-    if q_c > x[G_Q_MAX]:
-        q_c = x[G_Q_MAX]
-    elif q_c < x[G_N_Q_MAX]:
-        q_c = x[G_N_Q_MAX]
+    q_c = clip(q_c, x[G_N_Q_MAX], x[G_Q_MAX])
     sin_phi = math.sin(phi)
     if -1.2 < phi < 1.2:
         q_c += G / V * sin_phi * math.tan(phi)
@@ -546,10 +535,7 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
         pitch_raw += x[G_K_NZ] * (x[G_NZ_MIN] - nz)
     if -0.05 < e_th < 0.05 and -0.9 < pitch_raw < 0.9:
         i_pitch += x[G_KI_THETA] * e_th * dt
-        if i_pitch > 0.5:
-            i_pitch = 0.5
-        elif i_pitch < -0.5:
-            i_pitch = -0.5
+        i_pitch = clip(i_pitch, -0.5, 0.5)
         x[S_I_PITCH] = i_pitch
 
     # -- rudder: coordination and yaw damping -----------------------------------------------
@@ -557,29 +543,20 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
     rud_raw = i_rud + x[G_K_BETA] * beta - x[G_K_R] * (r - G * sin_phi * math.cos(theta) / V)
     if -0.9 < rud_raw < 0.9:
         i_rud += x[G_KI_BETA] * beta * dt
-        if i_rud > 0.3:
-            i_rud = 0.3
-        elif i_rud < -0.3:
-            i_rud = -0.3
+        i_rud = clip(i_rud, -0.3, 0.3)
         x[S_I_RUD] = i_rud
 
     # -- throttle: airspeed -----------------------------------------------------------------
     e_v = spd - V
     p_thr = x[G_K_V] * e_v
-    if p_thr > 0.3:
-        p_thr = 0.3
-    elif p_thr < -0.3:
-        p_thr = -0.3
+    p_thr = clip(p_thr, -0.3, 0.3)
     i_thr = x[S_I_THR]
     thr_raw = i_thr + p_thr + x[G_THR_PER_VS] * vs_base
     if -0.1 * spd < e_v < 0.1 * spd and not (
         (thr_raw >= 1.0 and e_v > 0.0) or (thr_raw <= 0.0 and e_v < 0.0) or prot_low or prot_high
     ):
         i_thr += x[G_KI_V] * e_v * dt
-        if i_thr > 1.0:
-            i_thr = 1.0
-        elif i_thr < 0.0:
-            i_thr = 0.0
+        i_thr = clip(i_thr, 0.0, 1.0)
         x[S_I_THR] = i_thr
     if prot_low:
         thr_raw = 1.0
@@ -587,62 +564,13 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
         thr_raw = 0.0
 
     # -- rate limits, then the held positions kept inside the travel ------------------------
-    # (x + -d is x - d: the same IEEE operation)
-    roll = x[S_ROLL]
-    d = x[G_ROLL_RATE] * dt
-    y = roll_raw - roll
-    if y > d:
-        roll += d
-    elif y < -d:
-        roll += -d
-    else:
-        roll += y
-    if roll > 1.0:
-        roll = 1.0
-    elif roll < -1.0:
-        roll = -1.0
+    roll = clip(rate_limit(x[S_ROLL], roll_raw, x[G_ROLL_RATE] * dt), -1.0, 1.0)
     x[S_ROLL] = roll
-    pitch = x[S_PITCH]
-    d = x[G_PITCH_RATE] * dt
-    y = pitch_raw - pitch
-    if y > d:
-        pitch += d
-    elif y < -d:
-        pitch += -d
-    else:
-        pitch += y
-    if pitch > 1.0:
-        pitch = 1.0
-    elif pitch < -1.0:
-        pitch = -1.0
+    pitch = clip(rate_limit(x[S_PITCH], pitch_raw, x[G_PITCH_RATE] * dt), -1.0, 1.0)
     x[S_PITCH] = pitch
-    rudder = x[S_RUDDER]
-    d = x[G_RUDDER_RATE] * dt
-    y = rud_raw - rudder
-    if y > d:
-        rudder += d
-    elif y < -d:
-        rudder += -d
-    else:
-        rudder += y
-    if rudder > 1.0:
-        rudder = 1.0
-    elif rudder < -1.0:
-        rudder = -1.0
+    rudder = clip(rate_limit(x[S_RUDDER], rud_raw, x[G_RUDDER_RATE] * dt), -1.0, 1.0)
     x[S_RUDDER] = rudder
-    thr = x[S_THR]
-    d = x[G_THROTTLE_RATE] * dt
-    y = thr_raw - thr
-    if y > d:
-        thr += d
-    elif y < -d:
-        thr += -d
-    else:
-        thr += y
-    if thr > 1.0:
-        thr = 1.0
-    elif thr < 0.0:
-        thr = 0.0
+    thr = clip(rate_limit(x[S_THR], thr_raw, x[G_THROTTLE_RATE] * dt), 0.0, 1.0)
     x[S_THR] = thr
 
     # -- tremor -----------------------------------------------------------------------------
@@ -657,18 +585,9 @@ def tick(x, vz, t, h, phi, theta, psi, p, q, r, nz, V, cas, beta):
         x[S_N_RUD] = y
         rudder += y
         x[S_NI] = ni + 3
-        if roll > 1.0:
-            roll = 1.0
-        elif roll < -1.0:
-            roll = -1.0
-        if pitch > 1.0:
-            pitch = 1.0
-        elif pitch < -1.0:
-            pitch = -1.0
-        if rudder > 1.0:
-            rudder = 1.0
-        elif rudder < -1.0:
-            rudder = -1.0
+        roll = clip(roll, -1.0, 1.0)
+        pitch = clip(pitch, -1.0, 1.0)
+        rudder = clip(rudder, -1.0, 1.0)
     return status, (roll, pitch, rudder, thr)
 
 

@@ -32,11 +32,10 @@ os.environ.setdefault("JSBSIM_DEBUG", "0")  # before jsbsim is imported: keeps i
 
 import jsbsim  # noqa: E402
 
-FT = 0.3048  #: metres per foot (exact)
+from flightnav.nav.units import FT, G0, KT  # noqa: E402, F401  (JSBSim feet and knots; G0, load-factor gravity: aircraft.G0)
+
 _TWO_PI = 2.0 * math.pi
 _new_tuple = tuple.__new__
-KT = 1852.0 / 3600.0  #: m/s per knot (exact)
-G0 = 9.80665  #: JSBSim's standard gravity for load factors, m/s^2
 
 #: Properties read at every simulation step, in this order (see :meth:`Aircraft.sample`).
 SAMPLE_PROPERTIES = (
@@ -382,7 +381,8 @@ class Aircraft:
         self._getters = tuple(pm.get_node(p).get_double_value for p in SAMPLE_PROPERTIES)
         self._state_getters = tuple(pm.get_node(p).get_double_value for p in STATE_PROPERTIES)
         n_gear = fdm.get_ground_reactions().get_num_gear_units()
-        self._wow = [pm.get_node(f"gear/unit[{i}]/WOW").get_double_value for i in range(n_gear) if pm.hasNode(f"gear/unit[{i}]/WOW")]
+        self._wow = [pm.get_node(f"gear/unit[{i}]/WOW").get_double_value for i in range(n_gear)
+                     if pm.hasNode(f"gear/unit[{i}]/WOW")]
         self._node = {p: pm.get_node(p) for p in CONTROL_PROPERTIES + tuple(self._throttle_props)}
         # bound setters of the pilot's controls (written every pilot tick)
         self._set_ail = self._node["fcs/aileron-cmd-norm"].set_double_value
@@ -464,7 +464,8 @@ class Aircraft:
             except Exception as exc:  # jsbsim.TrimFailureError and friends
                 where = "on the ground" if ic.on_ground else f"at {ic.alt_m:.0f} m and {ic.airspeed_m_s:.1f} m/s"
                 raise AircraftError(
-                    f"JSBSim could not trim {self.name} {where} ({exc}); change the initial speed or altitude, or set initial.trim = false"
+                    f"JSBSim could not trim {self.name} {where} ({exc}); change the initial speed or altitude, "
+                    "or set initial.trim = false"
                 ) from None
         # stick centred = trimmed deflections: move them into the trim channels
         ail = f["fcs/aileron-cmd-norm"]
@@ -494,7 +495,8 @@ class Aircraft:
         self.fdm.run()
         self.steps += 1
         g = self._getters
-        return (g[0](), g[1](), g[2](), g[3](), g[4](), g[5](), g[6](), g[7](), g[8](), g[9](), g[10](), g[11](), g[12](), g[13](), g[14]())
+        return (g[0](), g[1](), g[2](), g[3](), g[4](), g[5](), g[6](), g[7](), g[8](), g[9](), g[10](), g[11](),
+                g[12](), g[13](), g[14]())
 
     def run_steps(self, n: int, append) -> tuple:
         """Advance ``n`` steps with the current controls, passing each raw row to ``append``.

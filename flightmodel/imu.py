@@ -46,7 +46,7 @@ from flightnav.nav import earth
 from flightnav.nav import kernels as K
 from flightnav.nav.sins import midpoint_terms
 
-from .aircraft import ALT_FT, FT, G0, LAT, LON, NX, NY, NZ, P, PHI, PSI, Q, R, THETA, VD_FPS, VE_FPS, VN_FPS
+from .aircraft import ALT_FT, FT, G0, LAT, LON, NX, NY, NZ, PHI, PSI, THETA, VD_FPS, VE_FPS, VN_FPS, P, Q, R
 
 # JSBSim 1.3 gravitation (FGInertial): WGS-84 GM and J2, spherical harmonic degree 2.
 _J2 = 1.08262982e-3

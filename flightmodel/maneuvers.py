@@ -42,7 +42,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-_DEG = math.pi / 180.0
+from flightnav.nav.tomlcheck import Checker, show
+from flightnav.nav.units import DEG
 
 
 @dataclass(frozen=True)
@@ -68,20 +69,20 @@ class Maneuver:
 
 
 # scenario key -> (field name, scale to SI, kind) ; kind: "float" | "int" | "str"
-_KEYS = {
+KEYS = {
     "duration_s": ("duration_s", 1.0, "float"),
     "alt_m": ("alt_m", 1.0, "float"),
-    "heading_deg": ("heading_rad", _DEG, "float"),
+    "heading_deg": ("heading_rad", DEG, "float"),
     "airspeed_m_s": ("airspeed_m_s", 1.0, "float"),
-    "bank_deg": ("bank_rad", _DEG, "float"),
+    "bank_deg": ("bank_rad", DEG, "float"),
     "direction": ("direction", None, "str"),
     "rate_m_s": ("rate_m_s", 1.0, "float"),
-    "amplitude_deg": ("amplitude_rad", _DEG, "float"),
+    "amplitude_deg": ("amplitude_rad", DEG, "float"),
     "period_s": ("period_s", 1.0, "float"),
     "half_period_s": ("half_period_s", 1.0, "float"),
     "count": ("count", None, "int"),
-    "roll_amplitude_deg": ("roll_amplitude_rad", _DEG, "float"),
-    "pitch_amplitude_deg": ("pitch_amplitude_rad", _DEG, "float"),
+    "roll_amplitude_deg": ("roll_amplitude_rad", DEG, "float"),
+    "pitch_amplitude_deg": ("pitch_amplitude_rad", DEG, "float"),
     "timeout_s": ("timeout_s", 1.0, "float"),
     "label": ("label", None, "str"),
 }
@@ -119,7 +120,7 @@ LIMITS = {
 DIRECTIONS = ("shortest", "left", "right")
 
 
-def parse_maneuver(table: dict, where: str = "maneuver") -> Maneuver:
+def parse_maneuver(table: dict, where: str = "maneuver", check: Checker | None = None) -> Maneuver:
     """Validate one scenario-file maneuver table and convert it to SI.
 
     Parameters
@@ -128,47 +129,44 @@ def parse_maneuver(table: dict, where: str = "maneuver") -> Maneuver:
         The TOML table, e.g. ``{"type": "turn", "heading_deg": 90, "bank_deg": 25}``.
     where : str
         Where the table sits in the file (``"pilot.maneuvers[3]"``), used in messages.
+    check : nav.tomlcheck.Checker, optional
+        The checker of the file (its name and exception class); default: messages without a
+        file name, raised as :class:`~flightnav.nav.tomlcheck.ConfigError`.
 
     Raises
     ------
     ValueError
-        One line naming the key, the problem and what is allowed.
+        (``check``'s error class) One line naming the key, the problem and what is allowed.
     """
+    ck = check if check is not None else Checker("")
     if not isinstance(table, dict):
-        raise ValueError(f"{where}: must be a table with a 'type' key")
+        ck.fail(where, "must be a table with a 'type' key")
     kind = table.get("type")
     if not isinstance(kind, str) or kind not in SCHEMA:
-        raise ValueError(f"{where}.type: {kind!r} is not a maneuver; allowed: {', '.join(SCHEMA)}")
+        problem = "required" if "type" not in table else f"{show(kind)} is not a maneuver"
+        ck.fail(f"{where}.type", f"{problem}; allowed: {', '.join(SCHEMA)}")
     required, optional = SCHEMA[kind]
     allowed = set(required) | set(optional) | {"type", "label"}
     for key in table:
         if key not in allowed:
-            raise ValueError(f"{where}.{key}: unknown key for a '{kind}' maneuver; allowed: {', '.join(sorted(allowed - {'type'}))}")
+            ck.fail(f"{where}.{key}", f"unknown key for a '{kind}' maneuver; allowed: {', '.join(sorted(allowed - {'type'}))}")
     for key in required:
         if key not in table:
-            raise ValueError(f"{where}.{key}: required for a '{kind}' maneuver")
+            ck.fail(f"{where}.{key}", f"required for a '{kind}' maneuver")
     values = dict(optional)
     values.update({k: v for k, v in table.items() if k != "type"})
     fields: dict[str, object] = {}
     for key, value in values.items():
         if value is None:
             continue
-        name, scale, vkind = _KEYS[key]
+        name, scale, vkind = KEYS[key]
+        at = f"{where}.{key}"
         if vkind == "str":
-            if not isinstance(value, str):
-                raise ValueError(f"{where}.{key}: must be a string")
-            if key == "direction" and value not in DIRECTIONS:
-                raise ValueError(f"{where}.direction: {value!r} not allowed; allowed: {', '.join(DIRECTIONS)}")
-            fields[name] = value
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{where}.{key}: must be a number, got {value!r}")
-        if vkind == "int" and not isinstance(value, int):
-            raise ValueError(f"{where}.{key}: must be an integer, got {value!r}")
-        lo, hi = LIMITS[key]
-        if not (lo <= value <= hi) or not math.isfinite(value):
-            raise ValueError(f"{where}.{key}: {value!r} out of range; allowed {lo} to {hi}")
-        fields[name] = value if vkind == "int" else float(value) * scale
+            fields[name] = ck.string(at, value, DIRECTIONS if key == "direction" else None)
+        elif vkind == "int":
+            fields[name] = ck.integer(at, value, *LIMITS[key])
+        else:
+            fields[name] = ck.number(at, value, *LIMITS[key]) * scale
     if "heading_rad" in fields:
         fields["heading_rad"] = math.fmod(fields["heading_rad"], 2.0 * math.pi)
     return Maneuver(type=kind, **fields)

@@ -1,24 +1,11 @@
-"""Pilot input sources: what moves the stick, called by the flight loop at the pilot rate.
+"""The virtual pilot: a closed-loop pilot flying a list of maneuvers, at the pilot rate.
 
-The flight loop (``app.loop.FlightLoop``, or any small loop) owns time. After the aircraft
-is trimmed it calls :meth:`InputSource.reset` once with the trimmed controls and the state,
-then, every pilot tick (``pilot_hz``, default 25 Hz: every 8th step at 200 Hz),
-:meth:`InputSource.controls` with the latest :class:`~flightmodel.aircraft.AircraftState`,
-and applies the returned :class:`~flightmodel.aircraft.Controls` (flightnav's sign
-convention: positive roll = rolls right, positive pitch = nose up, positive rudder = nose
-right, throttle 0..1; stick centred = trimmed) until the next tick. Events
-(``(time_s, kind, detail)``) are collected with :meth:`InputSource.drain_events`.
-
-Sources here:
-
-:class:`HandsOff`
-    Holds the trimmed controls.
-:class:`ScriptedStick`
-    Plays a table of stick positions against simulation time (linear or step
-    interpolation; the end values are held before the first and after the last time).
-:class:`VirtualPilot`
-    Flies a list of :class:`~flightmodel.maneuvers.Maneuver` records in closed loop, like a
-    human pilot would: smooth, rate-limited stick movements through cascaded loops.
+:class:`VirtualPilot` is an :class:`~flightmodel.input_sources.InputSource` (the call
+protocol of the flight loop, and the simpler sources, are in
+:mod:`flightmodel.input_sources`). It flies a list of
+:class:`~flightmodel.maneuvers.Maneuver` records in closed loop, like a human pilot would:
+smooth, rate-limited stick movements through cascaded loops, tuned per aircraft by
+:class:`PilotGains` (:data:`GAINS`, :func:`gains_for`).
 
 The virtual pilot
 -----------------
@@ -103,11 +90,14 @@ tuple's fields; a state of another layout, or any object with the same attribute
 converted first) and builds the :class:`~flightmodel.aircraft.Controls` from the result.
 
 The compiled law does the same IEEE operations in the same order as the pure-Python law it
-replaced (kept in ``tests/test_pilot.py`` as ``_ReferencePilot``, calling the same libm
-functions, no fastmath): the controls and events are bit-identical to it, and the same
-maneuvers and seed give the same controls. (One deliberate difference: setting ``tremor``
-or ``gains`` takes effect at the next tick; the pure-Python law kept the tremor filter
-coefficients of the old values while the time step stayed the same.) One call of :meth:`VirtualPilot.controls` costs
+replaced (calling the same libm functions, no fastmath): the controls and events are
+bit-identical to it, and the same maneuvers and seed give the same controls. That law's
+controls and events on a set of flights are kept as golden traces,
+``tests/data/pilot_golden.npz``, which the compiled law must reproduce exactly (see
+``tests/data/make_pilot_golden.py`` for when re-recording them is legitimate). (One
+deliberate difference: setting ``tremor`` or ``gains`` takes effect at the next tick; the
+pure-Python law kept the tremor filter coefficients of the old values while the time step
+stayed the same.) One call of :meth:`VirtualPilot.controls` costs
 about 1.1 µs when hot and 1.3 µs inside a flight loop (the previous pure-Python hot path:
 3.5 µs and 5 µs; measured by ``bench/pilot_cost.py``): ~0.1 µs of arithmetic, the rest the
 call itself (converting the state's 17 fields, returning the controls). The first pilot of
@@ -116,7 +106,6 @@ a process compiles the law (~2 s) or loads it from numba's cache (~0.3 s).
 
 from __future__ import annotations
 
-import bisect
 import math
 import operator
 from dataclasses import dataclass
@@ -126,147 +115,26 @@ import numpy as np
 
 from flightnav.flightmodel import _pilot_law as L
 from flightnav.flightmodel.aircraft import AircraftState, Controls
-from flightnav.flightmodel.maneuvers import _KEYS, SCHEMA, Maneuver
+from flightnav.flightmodel.input_sources import InputSource
+from flightnav.flightmodel.maneuvers import KEYS, SCHEMA, Maneuver
+from flightnav.nav.units import DEG, G0
 
 __all__ = [
-    "InputSource",
-    "HandsOff",
-    "ScriptedStick",
     "VirtualPilot",
     "PilotGains",
     "GAINS",
     "gains_for",
     "describe_maneuver",
+    "MIN_AIRSPEED_M_S",
+    "WOBBLE_PITCH_RATIO",
 ]
 
-_G = 9.80665
-_DEG = math.pi / 180.0
 _TWO_PI = 2.0 * math.pi
 
 
 def _wrap(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (a + math.pi) % _TWO_PI - math.pi
-
-
-# ------------------------------------------------------------------------------------------
-# The interface
-# ------------------------------------------------------------------------------------------
-class InputSource:
-    """Base class of pilot input sources (see the module docstring for the call protocol).
-
-    Subclasses set ``name`` and implement :meth:`reset` and :meth:`controls`; events are
-    appended to ``self._events`` as ``(time_s, kind, detail)`` and handed out by
-    :meth:`drain_events`.
-    """
-
-    name: str = "input"
-
-    def __init__(self) -> None:
-        self._events: list[tuple[float, str, str]] = []
-
-    def reset(self, trim: Controls, state: AircraftState) -> None:
-        """Called once after the trim, before the first step."""
-        raise NotImplementedError
-
-    def controls(self, state: AircraftState) -> Controls:
-        """Called every pilot tick with the latest state; returns the controls to apply."""
-        raise NotImplementedError
-
-    def drain_events(self) -> list[tuple[float, str, str]]:
-        """Events ``(time_s, kind, detail)`` since the last call (oldest first)."""
-        if not self._events:
-            return []
-        ev, self._events = self._events, []
-        return ev
-
-
-class HandsOff(InputSource):
-    """Holds the trimmed controls (stick centred, trimmed throttle)."""
-
-    name = "hands-off"
-
-    def __init__(self) -> None:
-        super().__init__()
-        self._trim = Controls()
-
-    def reset(self, trim: Controls, state: AircraftState) -> None:
-        self._trim = trim
-
-    def controls(self, state: AircraftState) -> Controls:
-        return self._trim
-
-
-class ScriptedStick(InputSource):
-    """Stick positions from a table against simulation time (``state.t_s``).
-
-    Parameters
-    ----------
-    time_s : array_like
-        Strictly increasing times, s (at least one).
-    roll, pitch, rudder, throttle : array_like or None
-        Values at ``time_s`` (same length) in flightnav's convention; ``None`` holds the
-        trimmed value of that channel.
-    interpolation : "linear" or "step"
-        ``step`` holds each value until the next time (zero-order hold). Before the first
-        time and after the last the end values are held.
-    """
-
-    name = "scripted-stick"
-
-    def __init__(self, time_s, roll=None, pitch=None, rudder=None, throttle=None, interpolation: str = "linear"):
-        super().__init__()
-        if interpolation not in ("linear", "step"):
-            raise ValueError(f"interpolation {interpolation!r} not allowed; allowed: linear, step")
-        t = [float(v) for v in np.asarray(time_s, dtype=float).ravel()]
-        if not t:
-            raise ValueError("time_s must hold at least one time")
-        if not all(math.isfinite(v) for v in t):
-            raise ValueError("time_s must be finite")
-        if any(not (b > a) for a, b in zip(t, t[1:])):
-            raise ValueError("time_s must be strictly increasing")
-        self._t = t
-        self._step = interpolation == "step"
-        self.interpolation = interpolation
-        self._channels = []
-        for name, arr in (("roll", roll), ("pitch", pitch), ("rudder", rudder), ("throttle", throttle)):
-            if arr is None:
-                self._channels.append(None)
-                continue
-            vals = [float(v) for v in np.asarray(arr, dtype=float).ravel()]
-            if len(vals) != len(t):
-                raise ValueError(f"{name} has {len(vals)} values but time_s has {len(t)}")
-            if not all(math.isfinite(v) for v in vals):
-                raise ValueError(f"{name} must be finite")
-            self._channels.append(vals)
-        self._trim = Controls()
-
-    def reset(self, trim: Controls, state: AircraftState) -> None:
-        self._trim = trim
-
-    def value_at(self, t: float) -> tuple[float, float, float, float]:
-        """(roll, pitch, rudder, throttle) at time ``t``, s."""
-        ts = self._t
-        n = len(ts)
-        i = bisect.bisect_right(ts, t)  # ts[i-1] <= t < ts[i]
-        trim = self._trim
-        defaults = (trim.roll, trim.pitch, trim.rudder, trim.throttle)
-        out = []
-        for ch, d in zip(self._channels, defaults):
-            if ch is None:
-                out.append(d)
-            elif i == 0:
-                out.append(ch[0])
-            elif i >= n or self._step:
-                out.append(ch[i - 1])
-            else:
-                t0 = ts[i - 1]
-                w = (t - t0) / (ts[i] - t0)
-                out.append(ch[i - 1] + w * (ch[i] - ch[i - 1]))
-        return out[0], out[1], out[2], out[3]
-
-    def controls(self, state: AircraftState) -> Controls:
-        return Controls(*self.value_at(state.t_s))
 
 
 # ------------------------------------------------------------------------------------------
@@ -335,26 +203,26 @@ class PilotGains:
 
 
 _C172 = PilotGains(
-    v_ref=55.0, speed_exp=1.0, bank_limit=35 * _DEG, hold_bank=25 * _DEG, pitch_min=-10 * _DEG, pitch_max=15 * _DEG,
+    v_ref=55.0, speed_exp=1.0, bank_limit=35 * DEG, hold_bank=25 * DEG, pitch_min=-10 * DEG, pitch_max=15 * DEG,
     k_psi=0.5, ki_psi=0.003,
-    k_bank=1.5, p_max=15 * _DEG, roll_stick_per_p=1.0, k_p=1.0, ki_bank=0.1, roll_rate=1.0,
+    k_bank=1.5, p_max=15 * DEG, roll_stick_per_p=1.0, k_p=1.0, ki_bank=0.1, roll_rate=1.0,
     k_h=0.12, vs_max=3.0, vs_accel=0.5, vs_track=2.0, speed_margin=0.07, k_vs=0.5, offset_tau_s=2.0, ki_vs=0.1,
-    k_theta=1.5, q_max=5 * _DEG, pitch_stick_per_q=1.8, k_q=1.0, ki_theta=0.3, pitch_rate=0.5,
+    k_theta=1.5, q_max=5 * DEG, pitch_stick_per_q=1.8, k_q=1.0, ki_theta=0.3, pitch_rate=0.5,
     k_beta=2.0, ki_beta=0.5, k_r=0.5, rudder_rate=1.0,
     k_v=0.04, ki_v=0.004, thr_per_vs=0.05, throttle_rate=0.2,
-    v_low=33.0, v_high=72.0, k_prot=1.0 * _DEG, nz_max=2.0, nz_min=0.3, k_nz=0.2,
+    v_low=33.0, v_high=72.0, k_prot=1.0 * DEG, nz_max=2.0, nz_min=0.3, k_nz=0.2,
     tremor_tau_s=0.3,
 )
 
 _F16 = PilotGains(
-    v_ref=200.0, speed_exp=0.0, bank_limit=60 * _DEG, hold_bank=45 * _DEG, pitch_min=-20 * _DEG, pitch_max=25 * _DEG,
+    v_ref=200.0, speed_exp=0.0, bank_limit=60 * DEG, hold_bank=45 * DEG, pitch_min=-20 * DEG, pitch_max=25 * DEG,
     k_psi=0.5, ki_psi=0.003,
-    k_bank=1.5, p_max=20 * _DEG, roll_stick_per_p=0.38, k_p=0.5, ki_bank=0.05, roll_rate=0.3,
+    k_bank=1.5, p_max=20 * DEG, roll_stick_per_p=0.38, k_p=0.5, ki_bank=0.05, roll_rate=0.3,
     k_h=0.2, vs_max=15.0, vs_accel=2.0, vs_track=8.0, speed_margin=0.07, k_vs=0.5, offset_tau_s=2.0, ki_vs=0.1,
-    k_theta=1.5, q_max=5 * _DEG, pitch_stick_per_q=2.9, k_q=0.5, ki_theta=0.3, pitch_rate=0.5,
+    k_theta=1.5, q_max=5 * DEG, pitch_stick_per_q=2.9, k_q=0.5, ki_theta=0.3, pitch_rate=0.5,
     k_beta=0.0, ki_beta=0.0, k_r=0.0, rudder_rate=1.0,
     k_v=0.01, ki_v=0.001, thr_per_vs=0.005, throttle_rate=0.2,
-    v_low=100.0, v_high=400.0, k_prot=0.3 * _DEG, nz_max=4.0, nz_min=-0.5, k_nz=0.05,
+    v_low=100.0, v_high=400.0, k_prot=0.3 * DEG, nz_max=4.0, nz_min=-0.5, k_nz=0.05,
     tremor_tau_s=0.3,
 )
 
@@ -375,9 +243,9 @@ for _type, (_req, _opt) in SCHEMA.items():
     for _key, _val in _opt.items():
         if _val is None:
             continue
-        _name, _scale, _kind = _KEYS[_key]
+        _name, _scale, _kind = KEYS[_key]
         _FIELD_DEFAULTS[(_type, _name)] = _val if _scale is None else float(_val) * _scale
-_REQUIRED: dict[str, tuple[str, ...]] = {t: tuple(_KEYS[k][0] for k in req) for t, (req, _o) in SCHEMA.items()}
+_REQUIRED: dict[str, tuple[str, ...]] = {t: tuple(KEYS[k][0] for k in req) for t, (req, _o) in SCHEMA.items()}
 
 
 def _field(m: Maneuver, name: str):
@@ -788,13 +656,13 @@ class VirtualPilot(InputSource):
             remaining = -((s.heading_rad - target) % _TWO_PI)
         else:
             remaining = err
-        if abs(err) < 0.5 * _DEG:  # already there, whatever the direction
+        if abs(err) < 0.5 * DEG:  # already there, whatever the direction
             remaining = err
         x[L.S_HDG_REF] = target
         x[L.M_TURN_BANK] = bank
         x[L.M_TURN_REM] = remaining  # signed, unwrapped, rad
         x[L.M_TURN_LAST_PSI] = s.heading_rad
-        rate = _G * math.tan(bank) / max(s.airspeed_m_s, 5.0)
+        rate = G0 * math.tan(bank) / max(s.airspeed_m_s, 5.0)
         x[L.M_T_END] = s.t_s + 2.0 * abs(remaining) / rate + 60.0  # timeout
 
     def _begin_climb(self, m, s):

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .units import G0  # noqa: F401  (standard gravity, for unit conversions such as g and mg: earth.G0)
+
 #: WGS-84 semi-major axis, m.
 A = 6378137.0
 #: WGS-84 flattening.
@@ -31,8 +33,6 @@ GAMMA_P = 9.8321849378
 K_SOMIGLIANA = (B * GAMMA_P - A * GAMMA_E) / (A * GAMMA_E)
 #: m = omega^2 a^2 b / GM (TR8350.2 eq. 4-3 parameter).
 M_GRAV = OMEGA_IE**2 * A**2 * B / GM
-#: Standard gravity (used only for unit conversions such as g and mg), m/s^2.
-G0 = 9.80665
 
 
 def radii(lat):

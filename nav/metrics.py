@@ -25,9 +25,7 @@ import numpy as np
 
 from . import attitude as att
 from . import earth
-
-#: One arc-second, rad.
-ARCSEC = np.pi / (180.0 * 3600.0)
+from .units import ARCSEC
 
 #: Keys of the summary dict of a run, in report order.
 SUMMARY_KEYS = (

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from flightnav.app.loop import FlightLoop
 from flightnav.flightmodel.aircraft import Aircraft, Controls, InitialConditions
 

@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
-from flightnav.nav import attitude as att
 from scipy.linalg import expm
+
+from flightnav.nav import attitude as att
 
 RNG = np.random.default_rng(7)
 

@@ -79,7 +79,9 @@ def test_flight_file_holds_what_it_should(flights):
         n = f["truth/time_s"].shape[0]
         assert f["imu/dtheta_b"].shape == (n - 1, 3) and f["truth/q_nb"].shape == (n, 4)
         assert f["pilot/controls"].shape[0] >= (n - 1)
-        assert f.attrs["scenario_toml"].startswith("#") or "maneuvers" in f.attrs["scenario_toml"]
+        # the scenario file verbatim; the command line's --seed is the seed attribute
+        assert f.attrs["scenario_toml"] == (ROOT / "assets/scenarios/paper.toml").read_text(encoding="utf-8")
+        assert f.attrs["scenario_name"] == "paper" and int(f.attrs["seed"]) == 5
         kinds = [k.decode() if isinstance(k, bytes) else k for k in f["events/kind"][()]]
         assert "maneuver" in kinds and kinds[-1] == "end"
         for name in ("truth/v_n", "truth/f_b", "imu/dv_b", "pilot/controls"):
@@ -133,7 +135,7 @@ sc = load_scenario("level")
 def progress(loop):
     print(f"t={loop.released_duration_s:.3f}", flush=True)
 import flightnav.app.run as R
-R.Progress.__call__ = lambda self, loop: progress(loop)
+R.ProgressBar.__call__ = lambda self, loop: progress(loop)
 fly_scenario(sc, Path(sys.argv[1]), progress=True)
 """
 
@@ -141,7 +143,8 @@ fly_scenario(sc, Path(sys.argv[1]), progress=True)
 @pytest.mark.parametrize("group", [False, True], ids=["main-process", "process-group"])
 def test_sigkill_mid_flight_is_recovered(tmp_path, group):
     out = tmp_path / "killed.h5"
-    proc = subprocess.Popen([sys.executable, "-c", KILLER, str(out)], cwd=ROOT, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-c", KILLER, str(out)], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
     t_last = 0.0
     for line in proc.stdout:
         t_last = float(line.strip()[2:])
@@ -218,7 +221,7 @@ def test_files_that_are_not_utf8_are_one_line(tmp_path, flights):
     for args in (["run", bad, "-o", tmp_path / "x.h5"], ["replay", flights[0], "--imu", bad, "--quiet"]):
         err = one_line_error(run(*args))
         assert str(bad) in err and "UTF-8" in err, err
-    from flightnav.flightmodel.inputs import ControlsError, load_controls
+    from flightnav.app.live.controls import ControlsError, load_controls
 
     with pytest.raises(ControlsError, match="must be UTF-8") as e:
         load_controls(bad)
@@ -270,24 +273,38 @@ def test_a_duration_shorter_than_one_sins_update_is_refused_before_flying(tmp_pa
 
 
 def test_eta_comes_from_recent_progress():
-    from flightnav.app.run import RecentRate
+    """The bar (tqdm) measures from its first update and smooths over recent progress: a slow
+    first block (compiling) does not spoil the ETA, and a change of pace shows within seconds."""
+    import io
 
-    r = RecentRate(window_s=20.0, min_span_s=2.0)
-    assert r.eta_s(1000.0) is None
-    r.add(50.0, 1.0)  # the first block took 50 s (compiling): not a rate
-    assert r.eta_s(1000.0) is None
-    for i in range(1, 11):  # then 100 s of flight per wall second
-        r.add(50.0 + 0.1 * i, 1.0 + 10.0 * i)
-    assert r.rate() is None  # 1 s of wall time is not enough to judge
-    for i in range(11, 31):
-        r.add(50.0 + 0.1 * i, 1.0 + 10.0 * i)
-    assert r.rate() == pytest.approx(100.0)
-    assert r.eta_s(1000.0) == pytest.approx((1000.0 - 301.0) / 100.0)
-    # the pace halves: after a window of it the ETA follows the new rate, not the average
-    wall, done = 53.0, 301.0
-    for _ in range(300):
-        wall, done = wall + 0.1, done + 5.0
-        r.add(wall, done)
-    assert r.rate() == pytest.approx(50.0)
-    assert r.eta_s(done + 500.0) == pytest.approx(10.0)
-    assert r.eta_s(done) == 0.0
+    from flightnav.app.progress import ProgressBar
+
+    clock = [0.0]
+    out = io.StringIO()  # not a terminal: a line every 10 %
+    bar = ProgressBar(6000.0, what="replay", stream=out, clock=lambda: clock[0])
+    assert bar.eta_s() is None
+    clock[0] = 50.0
+    bar.update(1.0)  # the first block took 50 s (compiling): not a rate
+    assert bar.eta_s() is None
+    done = 1.0
+    for _ in range(300):  # then 100 s of flight per wall second, for 30 s
+        clock[0] += 0.1
+        done += 10.0
+        bar.update(done)
+    assert bar.eta_s() == pytest.approx((6000.0 - done) / 100.0, rel=1e-6)
+    for _ in range(400):  # the pace halves: after 40 s of it the ETA follows the new rate, not the average
+        clock[0] += 0.1
+        done += 5.0
+        bar.update(done)
+    assert bar.eta_s() == pytest.approx((6000.0 - done) / 50.0, rel=0.02)
+    bar.update(6000.0)
+    bar.done()
+    lines = out.getvalue().splitlines()
+    assert 5 <= len(lines) <= 11 and all(line.startswith("replay ") and "s of flight" in line for line in lines), lines
+    assert "6000/6000 s of flight" in lines[-1] and "x real time" in lines[-1]
+    quiet = io.StringIO()
+    off = ProgressBar(100.0, stream=quiet, enabled=False)
+    for s in range(101):
+        off.update(float(s))
+    off.done()
+    assert quiet.getvalue() == ""

@@ -5,6 +5,7 @@ import re
 from pathlib import Path
 
 import pytest
+
 from flightnav.app.cli import build_parser
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "cli.md"

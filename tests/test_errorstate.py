@@ -19,13 +19,14 @@ import math
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
+
 from flightnav.flightmodel.imu import invert_pairs
 from flightnav.nav import attitude as att
 from flightnav.nav import earth
 from flightnav.nav import errorstate as E
 from flightnav.nav import kernels as K
 from flightnav.nav import sensors as S
-from scipy.linalg import expm
 
 TS = 0.005  # 200 Hz
 DURATION = 1.0
@@ -34,7 +35,10 @@ STEPS = np.array([1e-3] * 3 + [1.0] * 3 + [1e-4, 1e-4, 100.0] + [1e-5] * 3 + [1e
 NAV_BLOCKS = ("ATT", "VEL", "POS")
 
 
-def trajectory(kind: str, lat0: float, duration=DURATION, ts=TS, speed=100.0, heading=math.radians(321.0)):
+HEADING_321 = math.radians(321.0)
+
+
+def trajectory(kind: str, lat0: float, duration=DURATION, ts=TS, speed=100.0, heading=HEADING_321):
     """Exact increments of an analytic flight state: straight, turning (3 deg/s coordinated)
     or climbing (10 m/s, accelerating), via flightmodel.imu.invert_pairs."""
     n = round(duration / ts)
@@ -124,11 +128,11 @@ STRUCTURE = E.F(0.5, 100.0, np.ones(3), np.ones(3), np.ones((3, 3)), 300.0, 300.
 def block_errors(Pfd, Pm):
     """{(row, col): relative error of Phi - I} for the ATT/VEL/POS rows; col blocks flagged by F."""
     out = {}
-    I = np.eye(15)
+    eye = np.eye(15)
     for a in NAV_BLOCKS:
         for b, sb in E.BLOCKS.items():
             sa = E.BLOCKS[a]
-            ref = (Pm - I)[sa, sb]
+            ref = (Pm - eye)[sa, sb]
             out[(a, b)] = (float(np.linalg.norm((Pfd - Pm)[sa, sb]) / np.linalg.norm(ref)), bool(STRUCTURE[sa, sb].any()))
     return out
 

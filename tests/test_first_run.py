@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from flightnav.app.compilenote import (
     COMPILE_ESTIMATE_S,
     COMPILE_NOTE_ENV,

@@ -1,4 +1,4 @@
-"""Tests of app.flightfile: the flightnav flight file (format version 1)."""
+"""Tests of flightnav.app.flightfile: the flightnav flight file (format version 1)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import pathlib
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 import zlib
 
@@ -16,7 +15,8 @@ import h5py
 import numpy as np
 import pytest
 from clitools import without_compile_note
-from flightnav.app import flightfile as ff
+from flightgen import IMU_ATTRS, INITIAL, META, SEEDS, block, imu_rows, pilot_rows, truth_rows
+
 from flightnav.app.flightfile import (
     FORMAT,
     FORMAT_VERSION,
@@ -24,57 +24,17 @@ from flightnav.app.flightfile import (
     FlightFileError,
     FlightWriter,
     info,
+    journal,
     open_flight,
     recover,
+    recovery,
+    schema,
+    store,
 )
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+FLIGHTGEN = pathlib.Path(__file__).resolve().with_name("flightgen.py")
 
-# Deterministic rows, identical whatever the block partition (only exactly rounded + and *),
-# shared with the subprocesses of the SIGKILL tests.
-GEN_SRC = textwrap.dedent(
-    """
-    import numpy as np
-    from flightnav.app.flightfile import SCHEMA
-
-    META = dict(jsbsim_version="1.3.3", aircraft="c172p", sim_rate_hz=120.0, imu_rate_hz=200.0,
-                pilot_rate_hz=120.0, scenario_name="unit test", scenario_toml="[flight]\\nduration_s = 60\\n",
-                seed=20260509, created_utc="2026-05-09T07:35:25Z", flightnav_version="0.1.0")
-    INITIAL = dict(lat_rad=0.5, lon_rad=2.0, alt_m=1000.0, heading_rad=1.5,
-                   airspeed_m_s=55.0, pitch_rad=0.02, roll_rad=-0.01, on_ground=False)
-    SEEDS = {"pilot": 123, "imu": 456}
-    IMU_ATTRS = {"method": "exact inversion", "pairing": "two-sample"}
-
-    def _rows(group, a, b, time_of):
-        k = np.arange(a, b, dtype=np.float64)
-        out, col = {}, 0
-        for c in SCHEMA[group]:
-            if c.name == "time_s":
-                out["time_s"] = time_of(k)
-                continue
-            w = c.width or 1
-            cols = [k * (0.001 * (col + j + 1)) + (k % 97.0) * 0.125 + (col + j) for j in range(w)]
-            col += w
-            out[c.name] = cols[0] if c.width is None else np.stack(cols, axis=1)
-        return out
-
-    def truth_rows(a, b):
-        return _rows("truth", a, b, lambda k: k / 200.0)
-
-    def imu_rows(a, b):          # row j covers truth rows j..j+1: ends at truth time j+1
-        return _rows("imu", a, b, lambda k: (k + 1.0) / 200.0)
-
-    def pilot_rows(a, b):        # 120 Hz
-        return _rows("pilot", a, b, lambda k: k / 120.0)
-
-    def block(i):
-        # Block i: truth rows 200i..200i+199, the imu rows ending in it, pilot rows within it.
-        return dict(truth=truth_rows(200 * i, 200 * i + 200),
-                    imu=imu_rows(max(0, 200 * i - 1), 200 * i + 199),
-                    pilot=pilot_rows(120 * i, 120 * i + 120))
-    """
-)
-exec(GEN_SRC)  # defines META, INITIAL, SEEDS, IMU_ATTRS, truth_rows, imu_rows, pilot_rows, block
 
 
 def new_writer(path, cls=FlightWriter, **meta_overrides):
@@ -123,7 +83,7 @@ def dump(path) -> dict:
 
 def journal_files(part) -> list:
     """Journal segments beside a .part."""
-    return [p for _, p in ff._journal_segments(pathlib.Path(part))]
+    return [p for _, p in journal.journal_segments(pathlib.Path(part))]
 
 
 def journal_records(part) -> list:
@@ -131,10 +91,10 @@ def journal_records(part) -> list:
     out = []
     for path in journal_files(part):
         data, off = path.read_bytes(), 0
-        while (h := ff._parse_header(data, off)) is not None:
+        while (h := journal.parse_header(data, off)) is not None:
             kind, start, rows, _, nbytes, _ = h
             out.append((path, off, kind, start, rows, nbytes))
-            off += ff._REC + nbytes
+            off += journal.HEADER_BYTES + nbytes
     return out
 
 
@@ -166,12 +126,12 @@ def one_line_error(excinfo) -> str:
 
 def _recover_ignoring_the_lock(part, out):
     """``recover`` of a ``.part`` whose writer is alive, as if it had just been killed."""
-    check = ff._check_not_written
-    ff._check_not_written = lambda *a, **k: None
+    check = recovery.check_not_written
+    recovery.check_not_written = lambda *a, **k: None
     try:
         return recover(part, out)
     finally:
-        ff._check_not_written = check
+        recovery.check_not_written = check
 
 
 # --------------------------------------------------------------------------------------------
@@ -179,9 +139,9 @@ def _recover_ignoring_the_lock(part, out):
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("chunk_rows", [64, ff.CHUNK_ROWS])
+@pytest.mark.parametrize("chunk_rows", [64, schema.CHUNK_ROWS])
 def test_round_trip_bit_for_bit(tmp_path, monkeypatch, chunk_rows):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", chunk_rows)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", chunk_rows)
     n = 1000
     path = write_flight(tmp_path / "f.h5", n).close("duration", "reached 5 s\nof flight")
     assert path == tmp_path / "f.h5"
@@ -218,8 +178,8 @@ def test_round_trip_bit_for_bit(tmp_path, monkeypatch, chunk_rows):
             fl["truth/nope"]
     assert not journal_files(tmp_path / "f.h5.part")
     with h5py.File(path, "r") as f:  # plain HDF5 reader: layout promised by the docs
-        assert "_tail" not in f and ff._JOURNAL not in f
-        for group, cols in ff.SCHEMA.items():
+        assert journal.JOURNAL_GROUP not in f
+        for group, cols in schema.SCHEMA.items():
             for c in cols:
                 ds = f[group][c.name]
                 if c.compress:
@@ -285,7 +245,7 @@ def test_background_writer_flush_wait_and_abort(tmp_path):
     w.flush(wait=True)
     with h5py.File(part, "r", swmr=True) as f:  # in the datasets once acknowledged
         assert f["events/time_s"].shape == (2,)
-        assert ff._JOURNAL in f and "_tail" not in f
+        assert journal.JOURNAL_GROUP in f
     assert journal_files(part)                  # the 300 rows (less than a chunk) are in the journal
     with pytest.raises(FlightFileError) as e:   # its writer holds the lock
         recover(part, tmp_path / "live.h5")
@@ -402,7 +362,7 @@ def test_missing_file_points_at_its_part(tmp_path):
 
 
 def test_recover_cuts_groups_to_consistent_lengths(tmp_path, monkeypatch):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     w = new_writer(tmp_path / "f.h5")
     n = 1000                                  # truth rows: 15 whole chunks + 40 rows of scratch
     w.append(truth=truth_rows(0, 600), imu=imu_rows(0, 700), pilot=pilot_rows(0, 500))
@@ -431,7 +391,7 @@ def test_recover_cuts_groups_to_consistent_lengths(tmp_path, monkeypatch):
         assert a["scenario_toml"] == META["scenario_toml"] and fl.seeds == SEEDS
         assert fl.imu_attrs == IMU_ATTRS and fl.pilot_attrs == {"source": "autopilot"}
     with h5py.File(out, "r") as f:
-        assert "_tail" not in f and f["truth/lat_rad"].compression == "gzip" and f["truth/v_n"].compression is None
+        assert f["truth/lat_rad"].compression == "gzip" and f["truth/v_n"].compression is None
     assert not (tmp_path / "f.h5.tmp").exists()
 
 
@@ -456,32 +416,10 @@ def test_recover_refusals(tmp_path):
     assert "not a flightnav flight file" in one_line_error(e)
 
 
-KILL_SCRIPT = GEN_SRC + textwrap.dedent(
-    """
-    import sys
-    from flightnav.app.flightfile import FlightWriter, BackgroundFlightWriter
-    cls = BackgroundFlightWriter if sys.argv[2] == "background" else FlightWriter
-    w = cls(sys.argv[1], META, INITIAL, SEEDS, IMU_ATTRS, "autopilot")
-    print("pid", getattr(w, "pid", 0), flush=True)
-    i = 0
-    while True:
-        w.append(**block(i))
-        w.flush()
-        i += 1
-        print("flushed", 200 * i, flush=True)
-        if i == 30:
-            print("ready", flush=True)
-    """
-)
-
-
 def _run_until_ready(tmp_path, mode):
-    """Start the writer script; return (process, writer child pid, truth rows flushed at 'ready')."""
-    script = tmp_path / "kill_me.py"
-    script.write_text(KILL_SCRIPT)
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path / "f.h5"), mode], stdout=subprocess.PIPE,
-                            text=True, env=env, start_new_session=True)
+    """Start the writer script (tests/flightgen.py); return (process, writer child pid, truth rows flushed at 'ready')."""
+    proc = subprocess.Popen([sys.executable, str(FLIGHTGEN), str(tmp_path / "f.h5"), mode], stdout=subprocess.PIPE,
+                            text=True, start_new_session=True)
     child_pid, flushed, deadline = 0, 0, time.monotonic() + 60
     try:
         for line in proc.stdout:
@@ -627,16 +565,16 @@ def _five_blocks(path, flush=True):
 
 @pytest.mark.parametrize("how", ["never flushed", "flushed", "rotating journal"])
 def test_sigkill_loses_nothing_appended(tmp_path, monkeypatch, how):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     if how == "rotating journal":
-        monkeypatch.setattr(ff, "SEGMENT_BYTES", 4096)
+        monkeypatch.setattr(journal, "SEGMENT_BYTES", 4096)
     part = tmp_path / "f.h5.part"
     die_after(lambda: _five_blocks(tmp_path / "f.h5", flush=how != "never flushed"))
     with pytest.raises(OSError):
         h5py.File(part, "r")                  # killed, not closed
     assert journal_files(part)
     if how == "rotating journal":  # the segments holding only flushed rows were deleted
-        assert ff._journal_path(part, 0) not in journal_files(part) and len(journal_files(part)) <= 3
+        assert journal.journal_path(part, 0) not in journal_files(part) and len(journal_files(part)) <= 3
     assert _check_recovered(part, 1000) == 1000
     with open_flight(tmp_path / "f.h5") as fl:
         assert fl.events == [(0.5, "gear", "down")] and fl.shape("pilot/time_s") == (600,)
@@ -644,9 +582,9 @@ def test_sigkill_loses_nothing_appended(tmp_path, monkeypatch, how):
 
 @pytest.mark.parametrize("at", [1, 3])
 def test_sigkill_between_flush_and_journal_deletion(tmp_path, monkeypatch, at):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
-    monkeypatch.setattr(ff, "SEGMENT_BYTES", 4096)  # one segment per block
-    monkeypatch.setattr(ff._Store, "reclaimable", lambda self: False)  # only the explicit flush deletes
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(journal, "SEGMENT_BYTES", 4096)  # one segment per block
+    monkeypatch.setattr(store.Store, "reclaimable", lambda self: False)  # only the explicit flush deletes
     part = tmp_path / "f.h5.part"
 
     def run():
@@ -688,7 +626,7 @@ def test_sigkill_of_background_child_loses_nothing_appended(tmp_path):
 
 @pytest.mark.parametrize("cut", ["header", "payload"])
 def test_recover_drops_a_torn_last_record(tmp_path, monkeypatch, cut):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     part = tmp_path / "f.h5.part"
 
     def run():
@@ -701,7 +639,7 @@ def test_recover_drops_a_torn_last_record(tmp_path, monkeypatch, cut):
     path, off, kind, start, rows, nbytes = [r for r in journal_records(part) if r[2] == 0][-1]
     assert (start, rows) == (1000, 20)
     # what a kill in the middle of the last writev leaves: the file ends inside a record
-    os.truncate(path, off + (ff._REC // 2 if cut == "header" else ff._REC + nbytes // 2))
+    os.truncate(path, off + (journal.HEADER_BYTES // 2 if cut == "header" else journal.HEADER_BYTES + nbytes // 2))
     assert _check_recovered(part, 1000) == 1000  # 960 rows from the datasets, 40 from the journal
 
 
@@ -714,30 +652,31 @@ def _corrupt_byte(path, offset):
 
 
 def test_recover_stops_at_a_damaged_record_but_keeps_the_datasets_rows(tmp_path, monkeypatch):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     part = tmp_path / "f.h5.part"
     die_after(lambda: _five_blocks(tmp_path / "f.h5"))
     path, off, _, _, _, nbytes = [r for r in journal_records(part) if r[2] == 0 and r[3] == 400][0]
-    _corrupt_byte(path, off + ff._REC + nbytes // 2)  # its crc32 no longer matches
+    _corrupt_byte(path, off + journal.HEADER_BYTES + nbytes // 2)  # its crc32 no longer matches
     # the journal now ends at truth row 400, but the 15 flushed chunks (960 rows) still count
     assert _check_recovered(part, 960) == 960
 
 
 def test_recover_ignores_another_runs_journal(tmp_path, monkeypatch):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     part = tmp_path / "f.h5.part"
     die_after(lambda: _five_blocks(tmp_path / "f.h5"))
     seg = journal_files(part)[0]
     data = bytearray(seg.read_bytes())
     other = os.urandom(16)
-    data[:ff._REC + 16] = ff._header(ff._K_HEAD, 0, 0, ff.JOURNAL_VERSION, 16, zlib.crc32(other)) + other
+    head = journal.record_header(journal.KIND_HEAD, 0, 0, journal.JOURNAL_VERSION, 16, zlib.crc32(other))
+    data[:journal.HEADER_BYTES + 16] = head + other
     seg.write_bytes(bytes(data))
     assert _check_recovered(part, 960) == 960  # the datasets' rows only
 
 
 @pytest.mark.parametrize("cls", [FlightWriter, BackgroundFlightWriter])
 def test_long_appends_are_split_into_records(tmp_path, monkeypatch, cls):
-    monkeypatch.setattr(ff, "RECORD_ROWS", 300)
+    monkeypatch.setattr(journal, "RECORD_ROWS", 300)
     n = 5000
     w = new_writer(tmp_path / "f.h5", cls)
     w.append(truth=truth_rows(0, n), imu=imu_rows(0, n - 1), pilot=pilot_rows(0, 3000))
@@ -755,7 +694,7 @@ def test_long_appends_are_split_into_records(tmp_path, monkeypatch, cls):
 def test_writer_deletes_stale_journal_segments(tmp_path):
     part = tmp_path / "f.h5.part"
     for seq in (0, 7):
-        ff._journal_path(part, seq).write_bytes(b"left by a run whose .part was deleted")
+        journal.journal_path(part, seq).write_bytes(b"left by a run whose .part was deleted")
     path = write_flight(tmp_path / "f.h5", 1000).close("duration")
     assert not journal_files(part) and info(path)["samples"] == 1000
 
@@ -763,7 +702,7 @@ def test_writer_deletes_stale_journal_segments(tmp_path):
 @pytest.mark.parametrize("cls", [FlightWriter, BackgroundFlightWriter])
 @pytest.mark.parametrize("flush", [True, False], ids=["flush", "no-flush"])
 def test_journal_stays_short_and_goes_at_close(tmp_path, monkeypatch, cls, flush):
-    monkeypatch.setattr(ff, "SEGMENT_BYTES", 256 << 10)  # about 5 blocks a segment
+    monkeypatch.setattr(journal, "SEGMENT_BYTES", 256 << 10)  # about 5 blocks a segment
     part = tmp_path / "f.h5.part"
     w = new_writer(tmp_path / "f.h5", cls)
     most = 0
@@ -783,35 +722,6 @@ def test_journal_stays_short_and_goes_at_close(tmp_path, monkeypatch, cls, flush
         for name, a in truth_rows(0, 30000).items():
             assert fl[f"truth/{name}"].tobytes() == a.tobytes(), name
         assert fl["pilot/controls"].tobytes() == pilot_rows(0, 18000)["controls"].tobytes()
-
-
-def test_recover_reads_a_part_of_the_previous_layout(tmp_path, monkeypatch):
-    """A ``.part`` of the flightnav before the journal: whole chunks in the datasets, the
-    rows of the unfinished chunk in ``/_tail/<group>`` framed by their row index."""
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
-    part = tmp_path / "old.h5.part"
-    want = {"truth": truth_rows(0, 100), "imu": imu_rows(0, 99), "pilot": pilot_rows(0, 60)}
-    with h5py.File(part, "w", libver=ff.LIBVER) as f:
-        ds = ff._create_datasets(f)
-        ff._write_attrs(f, ff._check_header(META, INITIAL, SEEDS, IMU_ATTRS, "autopilot"))
-        for g, rows in want.items():
-            total = rows["time_s"].shape[0]
-            main = total // 64 * 64
-            for c in ff.SCHEMA[g]:
-                ds[g][c.name].resize(main, axis=0)
-                ds[g][c.name][:main] = rows[c.name][:main]
-            idx = np.arange(main, total, dtype=np.float64)[:, None]
-            tail = np.full((64, ff._tail_width(g)), np.nan)
-            tail[:total - main] = np.hstack([idx] + [rows[c.name][main:].reshape(total - main, -1) for c in ff.SCHEMA[g]] + [idx])
-            tail[total - main:, 0] = tail[total - main:, -1] = 7.0  # stale rows of an older chunk
-            f.create_dataset(f"_tail/{g}", data=tail)
-    out = recover(part)
-    with open_flight(out) as fl:
-        for g, rows in want.items():
-            for name, a in rows.items():
-                assert fl[f"{g}/{name}"].tobytes() == a.tobytes(), (g, name)
-    with h5py.File(out, "r") as f:
-        assert "_tail" not in f
 
 
 # --------------------------------------------------------------------------------------------
@@ -844,7 +754,7 @@ def test_the_writer_holds_a_lock_while_it_writes(tmp_path, cls):
 
 
 def test_a_killed_writer_holds_no_lock(tmp_path, monkeypatch):
-    monkeypatch.setattr(ff, "CHUNK_ROWS", 64)
+    monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     path, part, lock = tmp_path / "f.h5", tmp_path / "f.h5.part", tmp_path / "f.h5.lock"
     die_after(lambda: _five_blocks(path))
     assert lock.exists()                     # the name stays; the kernel dropped the lock

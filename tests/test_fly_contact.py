@@ -10,10 +10,12 @@ from pathlib import Path
 
 import pytest
 from clitools import without_compile_note
+
 from flightnav.app import cli
 from flightnav.app.flightfile import info, open_flight
-from flightnav.app.hud import Hud, load_factor_over
 from flightnav.app.live import FlyOptions, FlySession, display_problem
+from flightnav.app.live.hud import Hud
+from flightnav.app.live.hudstate import load_factor_over
 from flightnav.flightmodel.aircraft import ENVELOPES, OVER_G_SUSTAIN_S, ULTIMATE_FACTOR
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""The HUD (app/hud.py) drawn headless: horizon geometry and senses, status colours and texts, PNG output."""
+"""The HUD (app/live/hud.py) drawn headless: horizon geometry and senses, status colours and texts, PNG output."""
 
 import math
 import os
@@ -11,15 +11,8 @@ import pytest
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from flightnav.app.hud import (  # noqa: E402
-    BDII_COLOURS,
-    DASH,
-    Hud,
-    HudState,
-    format_error_m,
-    format_sim_time,
-    sample_state,
-)
+from flightnav.app.live.hud import BDII_COLOURS, Hud  # noqa: E402
+from flightnav.app.live.hudstate import DASH, HudState, format_error_m, format_sim_time, sample_state  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,7 +45,8 @@ def horizon_y(surf, x, y0, y1):
 def test_renders_without_a_display(hud):
     # In a fresh process that never opens a window (nor initializes pygame's display).
     code = (
-        "import pygame; from flightnav.app.hud import Hud, sample_state; s = Hud().render(sample_state()); "
+        "import pygame; from flightnav.app.live.hud import Hud; from flightnav.app.live.hudstate import sample_state; "
+        "s = Hud().render(sample_state()); "
         "assert not pygame.display.get_init(); print(s.get_size())"
     )
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", PYGAME_HIDE_SUPPORT_PROMPT="1")
@@ -184,7 +178,8 @@ def test_warning_banner_and_stick_cross(hud):
 
     def cross_centre(roll, pitch):
         surf = hud.render(HudState(stick_roll=roll, stick_pitch=pitch))
-        pts = [(x, y) for x in range(stick.x - 10, stick.right + 10) for y in range(stick.y - 10, stick.bottom + 10) if surf.get_at((x, y))[:3] == (255, 204, 0)]
+        pts = [(x, y) for x in range(stick.x - 10, stick.right + 10) for y in range(stick.y - 10, stick.bottom + 10)
+               if surf.get_at((x, y))[:3] == (255, 204, 0)]
         return sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts)
 
     x0, y0 = cross_centre(0, 0)

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from flying import PAPER_IC, fly, wobble
+
 from flightnav.flightmodel.aircraft import FT, NX, Aircraft, InitialConditions
 from flightnav.flightmodel.imu import (
     ImuSynthesizer,
@@ -14,7 +16,6 @@ from flightnav.flightmodel.imu import (
 from flightnav.nav import attitude as att
 from flightnav.nav import earth
 from flightnav.nav.sins import ReferenceSINS
-from flying import PAPER_IC, fly, wobble
 
 ARCSEC = math.pi / 180 / 3600
 
@@ -155,7 +156,8 @@ def test_compiled_kernels_match_the_numpy_reference(wobbly):
     # the compiled SINS against the reference SINS
     m = 300
     pos, vel, quat = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 4))
-    K.sins_pairs(imu["dtheta_b"][: 2 * m], imu["dv_b"][: 2 * m], truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0], truth["v_n"][0], truth["q_nb"][0], 1 / 200, np.empty(0), pos, vel, quat)
+    K.sins_pairs(imu["dtheta_b"][: 2 * m], imu["dv_b"][: 2 * m], truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0],
+                 truth["v_n"][0], truth["q_nb"][0], 1 / 200, np.empty(0), pos, vel, quat)
     s = ReferenceSINS(truth["lat_rad"][0], truth["lon_rad"][0], truth["h_m"][0], truth["v_n"][0], truth["q_nb"][0], 1 / 200)
     for i in range(m):
         p, v, q = s.update(*(imu["dtheta_b"][2 * i : 2 * i + 2]), *(imu["dv_b"][2 * i : 2 * i + 2]))

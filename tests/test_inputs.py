@@ -1,4 +1,4 @@
-"""Live input layer (flightmodel.inputs): axis shaping, mapping, hot-plug, keyboard stick,
+"""Live input layer (app/live/devices.py, controls.py, keys.py): axis shaping, mapping, hot-plug, keyboard stick,
 commands and the controls files, all through synthetic records or pygame events (no device,
 no window: SDL's dummy video driver)."""
 
@@ -8,37 +8,38 @@ import math
 
 import pygame
 import pytest
-from flightnav.assets import path as asset_path
-from flightnav.flightmodel.aircraft import AircraftState, Controls
-from flightnav.flightmodel.inputs import (
-    CONTROL_KEYS,
+
+from flightnav.app.live.controls import (
+    AxisMap,
+    ControlsError,
+    KeyboardSettings,
+    apply_deadzone,
+    apply_expo,
+    load_controls,
+    parse_controls,
+    shape_axis,
+    throttle_from_axis,
+)
+from flightnav.app.live.devices import (
     THROTTLE_PICKUP,
     AutoInput,
-    AxisMap,
     AxisMotion,
     ButtonChange,
     Command,
-    ControlsError,
     DeviceAdded,
     DeviceRemoved,
     HatMotion,
     JoystickInput,
     KeyboardInput,
-    KeyboardSettings,
     KeyChange,
-    KeyStick,
     PygameTranslator,
     WindowChange,
-    apply_deadzone,
-    apply_expo,
-    key_help,
-    load_controls,
     make_live_input,
-    parse_controls,
-    shape_axis,
-    throttle_from_axis,
 )
-from flightnav.flightmodel.pilot import InputSource
+from flightnav.app.live.keys import CONTROL_KEYS, KeyStick, key_help
+from flightnav.assets import path as asset_path
+from flightnav.flightmodel.aircraft import AircraftState, Controls
+from flightnav.flightmodel.input_sources import InputSource
 
 TRIM = Controls(0.02, -0.1, 0.01, 0.6)
 DT = 0.04  # 25 Hz pilot ticks
@@ -90,8 +91,8 @@ def test_deadzone_zero_inside_and_continuous_rescaled_outside():
     assert apply_deadzone(dz + 1e-9, dz) == pytest.approx(0.0, abs=1e-8)
     xs = [i / 1000 for i in range(-1000, 1001)]
     ys = [apply_deadzone(x, dz) for x in xs]
-    assert all(b >= a for a, b in zip(ys, ys[1:]))
-    assert max(abs(b - a) for a, b in zip(ys, ys[1:])) <= 0.001 / (1 - dz) + 1e-12
+    assert all(b >= a for a, b in zip(ys, ys[1:], strict=False))
+    assert max(abs(b - a) for a, b in zip(ys, ys[1:], strict=False)) <= 0.001 / (1 - dz) + 1e-12
     assert all(apply_deadzone(-x, dz) == -apply_deadzone(x, dz) for x in xs)
 
 
@@ -102,7 +103,7 @@ def test_expo_endpoints_and_monotonic(expo):
     assert apply_expo(-1.0, expo) == pytest.approx(-1.0)
     xs = [i / 500 for i in range(-500, 501)]
     ys = [apply_expo(x, expo) for x in xs]
-    assert all(b > a for a, b in zip(ys, ys[1:]))
+    assert all(b > a for a, b in zip(ys, ys[1:], strict=False))
     if expo > 0:  # softer around centre than linear
         assert abs(apply_expo(0.3, expo)) < 0.3
 
@@ -221,7 +222,7 @@ def test_unplug_centres_holds_throttle_and_warns(cls):
     out = ticks(src, t, 15)
     seq = [before] + [c for _, c in out]
     rate = load_controls().keyboard.return_rate
-    for a, b in zip(seq, seq[1:]):  # smooth: bounded rate, no jump
+    for a, b in zip(seq, seq[1:], strict=False):  # smooth: bounded rate, no jump
         assert abs(b.roll - a.roll) <= rate * DT + 1e-12
         assert abs(b.pitch - a.pitch) <= rate * DT + 1e-12
         assert b.throttle == before.throttle
@@ -344,7 +345,7 @@ def test_keyboard_ramps_at_a_bounded_rate_and_returns_to_centre():
     key(src, pygame.K_RIGHT)
     out = ticks(src, 0.0, 30)
     rolls = [TRIM.roll] + [c.roll for _, c in out]
-    steps = [b - a for a, b in zip(rolls, rolls[1:])]
+    steps = [b - a for a, b in zip(rolls, rolls[1:], strict=False)]
     assert steps[0] == pytest.approx(kb.roll_rate * DT)  # a ramp, not a jump to full
     assert all(-1e-12 <= s <= kb.roll_rate * DT + 1e-12 for s in steps)
     assert rolls[5] == pytest.approx(TRIM.roll + 5 * DT * kb.roll_rate)
@@ -353,7 +354,7 @@ def test_keyboard_ramps_at_a_bounded_rate_and_returns_to_centre():
     t0 = out[-1][0]
     back = ticks(src, t0, 20)
     r = [rolls[-1]] + [c.roll for _, c in back]
-    assert all(0.0 <= a - b <= kb.return_rate * DT + 1e-12 for a, b in zip(r, r[1:]))
+    assert all(0.0 <= a - b <= kb.return_rate * DT + 1e-12 for a, b in zip(r, r[1:], strict=False))
     assert r[1] < r[0] and r[-1] == TRIM.roll
     assert all(c.pitch == TRIM.pitch and c.rudder == TRIM.rudder for _, c in out + back)
 
@@ -384,7 +385,7 @@ def test_keyboard_reversal_goes_through_centre_at_the_return_rate():
     assert d[5] == pytest.approx(0.0, abs=1e-12)  # 0.6 / 3.0 = 0.2 s = 5 ticks
     assert d[6] == pytest.approx(-kb.roll_rate * DT)  # then on at the roll rate
     assert d[-1] == pytest.approx(-kb.max_deflection)
-    assert all(abs(b - a) <= kb.return_rate * DT + 1e-12 for a, b in zip(d, d[1:]))
+    assert all(abs(b - a) <= kb.return_rate * DT + 1e-12 for a, b in zip(d, d[1:], strict=False))
 
 
 def test_keyboard_is_deterministic_and_independent_of_the_tick_rate():
@@ -441,7 +442,7 @@ def test_keyboard_throttle_lever_and_setpoints():
     key(src, pygame.K_2)  # 20 %
     out = ticks(src, t, 40)
     th = [c.throttle] + [x.throttle for _, x in out]
-    assert all(0 <= a - b <= 0.5 * DT + 1e-12 for a, b in zip(th, th[1:]))  # slews, no jump
+    assert all(0 <= a - b <= 0.5 * DT + 1e-12 for a, b in zip(th, th[1:], strict=False))  # slews, no jump
     assert th[-1] == pytest.approx(0.2)
     key(src, pygame.K_0)
     t, c = ticks(src, out[-1][0], 100)[-1]
@@ -464,7 +465,7 @@ def test_keyboard_trim_and_centre():
     key(src, pygame.K_c)
     out = ticks(src, t, 40)
     p = [c2.pitch] + [x.pitch for _, x in out]
-    assert all(0 <= a - b <= (kb.return_rate + kb.centre_rate) * DT + 1e-12 for a, b in zip(p, p[1:]))
+    assert all(0 <= a - b <= (kb.return_rate + kb.centre_rate) * DT + 1e-12 for a, b in zip(p, p[1:], strict=False))
     assert p[-1] == pytest.approx(TRIM.pitch, abs=1e-12)
 
 
@@ -647,7 +648,8 @@ def test_controls_syntax_and_file_errors(tmp_path):
     f.write_text("[keyboard\nroll_rate = 1\n")
     with pytest.raises(ControlsError) as ei:
         load_controls(f)
-    assert "\n" not in str(ei.value) and str(ei.value).startswith(f"{f}: TOML syntax error")
+    assert "\n" not in str(ei.value) and str(ei.value).startswith(f"{f}: line 1, column ")
+    assert ": TOML syntax error: " in str(ei.value)
     with pytest.raises(ControlsError) as ei:
         load_controls(tmp_path / "missing.toml")
     assert "missing.toml: cannot read" in str(ei.value) and "\n" not in str(ei.value)
@@ -670,9 +672,10 @@ def test_make_live_input_kinds(tmp_path):
 def test_keyboard_flies_jsbsim_with_flightnav_signs():
     """Through the real flight loop: a second of Right banks the C172 right, and it keeps
     flying (the key layer is an InputSource like any other)."""
+    from flying import PAPER_IC, Collect
+
     from flightnav.app.loop import FlightLoop
     from flightnav.flightmodel.aircraft import Aircraft
-    from flying import PAPER_IC, Collect
 
     ac = Aircraft("c172p", 200)
     ac.initialize(PAPER_IC)

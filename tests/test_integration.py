@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flightnav.flightmodel.imu import invert_pairs
 from flightnav.nav import attitude as att
 from flightnav.nav import earth, metrics
@@ -33,7 +34,10 @@ def paper_imu_random():
                                acc_bias_m_s2=np.zeros(3), acc_bias_sigma_m_s2=p.acc_bias_m_s2, name="paper-random")
 
 
-def synthetic_flight(duration, ts, lat0=math.radians(29.0), speed=100.0):
+LAT_29N = math.radians(29.0)
+
+
+def synthetic_flight(duration, ts, lat0=LAT_29N, speed=100.0):
     """Analytic flight: 90-degree turns at 3 deg/s every 2 minutes (alternating), climbs and
     descents of 5 m/s, speed changes of 10 m/s; exact increments by invert_pairs."""
     n = int(round(duration / ts))

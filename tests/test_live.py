@@ -1,4 +1,4 @@
-"""Live flights (``flightnav fly``, app/live.py): headless scripted flights, pacing, commands,
+"""Live flights (``flightnav fly``, app/live/): headless scripted flights, pacing, commands,
 outages, restart, crash and Ctrl-C, the window, and the live navigation against its replay."""
 
 from __future__ import annotations
@@ -10,9 +10,10 @@ import sys
 import time
 from pathlib import Path
 
-import flightnav.app.replay as R
 import numpy as np
 import pytest
+
+import flightnav.app.replay as R
 from flightnav.app import cli
 from flightnav.app.flightfile import info, open_flight
 from flightnav.app.live import (
@@ -21,10 +22,9 @@ from flightnav.app.live import (
     FlySession,
     Pacer,
     outages_from_events,
-    read_sidecar,
     replay_command,
-    sidecar_path,
 )
+from flightnav.app.navsetup import scenario_sensors
 from flightnav.nav import errorstate as ES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,9 +88,13 @@ def outage_flight(tmp_path_factory):
     s.command("outage", "key G")
     drive(s, clock, 120.0)
     bdii["after"] = s.hud_state().bdii
+    nav = s.flight.nav
     s.close()
     res = s.results[0]
-    return res, bdii, (n_updates_on, n_updates_off), read_sidecar(res.sidecar)
+    # the live navigation's outputs as the session kept them (no file but the flight file)
+    live = dict(res.nav_records, settings={"seeds": nav.seeds, "sensors": nav.choice})
+    assert not list(d.glob("*.npz")), "a live flight leaves only its flight file"
+    return res, bdii, (n_updates_on, n_updates_off), live
 
 
 def test_outage_toggle_stops_bdii_updates_and_the_covariance_grows(outage_flight):
@@ -99,7 +103,6 @@ def test_outage_toggle_stops_bdii_updates_and_the_covariance_grows(outage_flight
     assert n_off == n_on, "no filter update during the outage"
     (a, b), = res.outages
     assert OUT_ON <= a < OUT_ON + 0.5 and OUT_OFF <= b < OUT_OFF + 0.5
-    np.testing.assert_array_equal(side["outages_s"], [[a, b]])
     t, fix, acc = side["ep_t"], side["ep_fix"], side["ep_accepted"]
     inside = (t >= a) & (t < b)
     assert inside.sum() >= 39 and not fix[inside].any() and not acc[inside].any()
@@ -136,7 +139,7 @@ def test_live_navigation_equals_its_replay_with_the_recorded_seeds(outage_flight
     """Issue 5: a live flight and its replay (flight's own seeds, recorded outage) give identical outputs."""
     res, _, _, side = outage_flight
     with open_flight(res.path) as fl:
-        choice = R._scenario_sensors(fl)
+        choice = scenario_sensors(fl)
         seeds = {k: int(v) for k, v in fl.seeds.items()}
     assert side["settings"]["seeds"] == seeds and side["settings"]["sensors"] == choice
     # the replay as `flightnav replay FLIGHT --outage A:B` runs it (app.replay.run_one is its per-run work)
@@ -160,8 +163,9 @@ def test_live_navigation_equals_its_replay_with_the_recorded_seeds(outage_flight
 
 def test_saved_flight_goes_to_the_viewer_with_the_live_navigation(outage_flight, tmp_path):
     pytest.importorskip("rerun")
-    from flightnav.app.live import view_flight
     from rerun.chunk import RrdReader
+
+    from flightnav.app.live import view_flight
 
     res, _, _, _ = outage_flight
     rrd = tmp_path / "replayed.rrd"
@@ -172,7 +176,7 @@ def test_saved_flight_goes_to_the_viewer_with_the_live_navigation(outage_flight,
 
 
 # ------------------------------------------------------------------------------------------------
-# Headless CLI flight: flight file, sidecar, .rrd
+# Headless CLI flight: flight file, live navigation, .rrd
 # ------------------------------------------------------------------------------------------------
 
 
@@ -195,14 +199,25 @@ def _rrd_entities(path):
     return ents
 
 
-def test_headless_scripted_flight_from_the_command_line(tmp_path, capsys):
+def test_headless_scripted_flight_from_the_command_line(tmp_path, capsys, monkeypatch):
     pytest.importorskip("rerun")
+    import flightnav.app.live as live
+
+    sessions = []
+
+    class Kept(FlySession):  # the CLI's session, kept for its in-memory navigation records
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            sessions.append(self)
+
+    monkeypatch.setattr(live, "FlySession", Kept)
     out, rrd = tmp_path / "cli.h5", tmp_path / "cli.rrd"
     rc = cli.main(["fly", "--no-window", "--no-viewer", "--input", SCRIPT, "--duration", "60", "-o", str(out),
                    "--rrd", str(rrd)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert f"saved {out}" in text and str(sidecar_path(out)) in text and "60.0 s flown" in text
+    assert f"saved {out}" in text and "60.0 s flown" in text and ".npz" not in text
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cli.h5", "cli.rrd"]  # no second file format
     d = info(out)
     assert d["complete"] and d["end_reason"] == "duration" and d["duration_s"] == pytest.approx(60.0)
     assert d["samples"] == 12001 and d["scenario_name"] == "paper" and d["start"]["heading_deg"] == pytest.approx(321.0, abs=0.1)
@@ -211,15 +226,16 @@ def test_headless_scripted_flight_from_the_command_line(tmp_path, capsys):
         ctl = fl.read("pilot/controls")
     assert kinds[0] == "start" and kinds[-1] == "end"
     assert np.ptp(ctl[:, 0]) > 0.1  # the script flew (a 25 deg turn in the first minute)
-    side = read_sidecar(sidecar_path(out))
-    assert str(side["format"]) == "flightnav-live-nav" and side["sins_t"].size == 60 and side["ep_t"].size == 61
+    (s,) = sessions
+    side = s.results[0].nav_records
+    assert side["sins_t"].size == 60 and side["ep_t"].size == 61
     for k in ("sins_d_enu_m", "kf_d_enu_m", "ep_sigma"):
         assert np.isfinite(side[k]).all(), k
     h_kf = np.hypot(*side["kf_d_enu_m"][:, :2].T)
     assert h_kf[-1] < 100.0  # SINS/BDII holds on to the 30 m BDII fixes
     # with the viewer fed from the same blocks, the navigation is still the replay's
     with open_flight(out) as fl:
-        choice, seeds = R._scenario_sensors(fl), {k: int(v) for k, v in fl.seeds.items()}
+        choice, seeds = scenario_sensors(fl), {k: int(v) for k, v in fl.seeds.items()}
     rep = R.run_one(out, R.ReplaySettings(), choice, ("flight", seeds))
     np.testing.assert_array_equal(rep.fig_sins_bdii.d_enu_m, side["kf_d_enu_m"])
     np.testing.assert_array_equal(rep.ep["sigma"], side["ep_sigma"])
@@ -374,7 +390,8 @@ def test_restart_saves_the_flight_and_starts_a_new_one(tmp_path):
     assert first.reason == "restart" and second.reason == "quit"
     assert info(first.path)["complete"] and info(second.path)["complete"]
     assert info(first.path)["duration_s"] == pytest.approx(2.0, abs=0.05)
-    assert first.sidecar.exists() and second.sidecar.exists()
+    assert first.nav_records["sins_t"].size > 0 and second.nav_records["sins_t"].size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r-2.h5", "r.h5"]
     with open_flight(first.path) as a, open_flight(second.path) as b:
         assert a.attrs["seed"] + 1 == b.attrs["seed"] and a.seeds != b.seeds
 
@@ -404,26 +421,26 @@ throttle = [1.0, 1.0]
     assert res.reason == "ground impact" and res.crashed, res
     d = info(res.path)
     assert d["complete"] and d["end_reason"] == res.reason and d["duration_s"] < 60
-    assert res.sidecar.exists()
+    assert res.nav_records["sins_t"].size > 0 and not list(tmp_path.glob("*.npz"))
 
 
 def _journal_truth_rows(part: Path) -> int:
     """Truth rows the running flight has written to the journal of ``part`` so far (0 before
-    it has any): the record headers of its segments, read as :func:`app.flightfile.recover` does."""
-    from flightnav.app import flightfile as FF
+    it has any): the record headers of its segments, read as :func:`flightnav.app.flightfile.recover` does."""
+    from flightnav.app.flightfile import journal as FF
 
     rows = 0
-    for _, seg in FF._journal_segments(part):
+    for _, seg in FF.journal_segments(part):
         try:
             data = seg.read_bytes()
         except OSError:  # deleted by the writer meanwhile: its rows are in a later segment
             continue
         pos = 0
-        while (h := FF._parse_header(data, pos)) is not None:
+        while (h := FF.parse_header(data, pos)) is not None:
             kind, start, n, _, nbytes, _ = h
-            if kind == FF._ROW_GROUPS.index("truth"):
+            if kind == FF.ROW_GROUPS.index("truth"):
                 rows = max(rows, start + n)
-            pos += FF._REC + nbytes
+            pos += FF.HEADER_BYTES + nbytes
     return rows
 
 
@@ -451,7 +468,7 @@ def test_ctrl_c_ends_the_flight_with_its_file_saved(tmp_path):
     assert f"saved {out}" in stdout and "interrupted" in stdout
     d = info(out)
     assert d["complete"] and d["end_reason"] == "interrupted" and 0.5 < d["duration_s"] < 30
-    assert sidecar_path(out).exists()
+    assert not list(tmp_path.glob("*.npz"))
 
 
 # ------------------------------------------------------------------------------------------------

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from flying import PAPER_IC, FunctionSource, fly, wobble
+
 from flightnav.flightmodel.aircraft import (
     FT,
     KT,
@@ -14,7 +16,6 @@ from flightnav.flightmodel.aircraft import (
 )
 from flightnav.flightmodel.maneuvers import parse_maneuver
 from flightnav.flightmodel.pilot import VirtualPilot
-from flying import PAPER_IC, FunctionSource, fly, wobble
 
 
 def test_initial_conditions_in_si():
@@ -70,7 +71,8 @@ def test_block_size_does_not_change_the_flight():
 
 def test_f16_flies_with_the_virtual_pilot():
     ic = InitialConditions(math.radians(29.0), math.radians(-95.0), 3000.0, math.radians(90.0), 150.0)
-    pilot = VirtualPilot([parse_maneuver({"type": "turn", "heading_deg": 180, "bank_deg": 40}), parse_maneuver({"type": "hold", "duration_s": 30})], aircraft="f16")
+    pilot = VirtualPilot([parse_maneuver({"type": "turn", "heading_deg": 180, "bank_deg": 40}),
+                          parse_maneuver({"type": "hold", "duration_s": 30})], aircraft="f16")
     sink, loop = fly(60.0, ic=ic, aircraft="f16", source=pilot)
     assert loop.end[0] == "duration"
     truth, _, _ = sink.arrays()
@@ -116,8 +118,9 @@ def test_parked_aircraft_is_not_a_crash():
 def test_stop_and_marks():
     ac = Aircraft("c172p", 200)
     ac.initialize(PAPER_IC)
-    from flightnav.app.loop import FlightLoop
     from flying import Collect
+
+    from flightnav.app.loop import FlightLoop
 
     sink = Collect()
     loop = FlightLoop(ac, FunctionSource(), 200, 25, None, sinks=[sink])

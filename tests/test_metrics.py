@@ -4,10 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from flightnav.nav import attitude as att
-from flightnav.nav import metrics as M
 from scipy.linalg import expm
 from scipy.stats import chi2
+
+from flightnav.nav import attitude as att
+from flightnav.nav import metrics as M
 
 AS = math.pi / 180 / 3600
 LAT29 = math.radians(29.0)
@@ -74,7 +75,7 @@ def test_phi_matches_the_definition_for_any_small_rotation():
     euler = np.c_[rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50), rng.uniform(0, 2 * np.pi, 50)]
     phi = rng.normal(0, 1e-3, (50, 3))
     C_true = att.euler_to_dcm(euler)
-    C_est = np.array([expm(-att.skew(p)) @ C for p, C in zip(phi, C_true)])  # C_n'b = exp(-[phi x]) C_nb
+    C_est = np.array([expm(-att.skew(p)) @ C for p, C in zip(phi, C_true, strict=True)])  # C_n'b = exp(-[phi x]) C_nb
     got = M.attitude_error_phi(att.dcm_to_q(C_est), att.dcm_to_q(C_true))
     assert got == pytest.approx(phi, abs=1e-13)
     # and to first order C_n'b = (I - [phi x]) C_nb

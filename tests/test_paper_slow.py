@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flightnav.app.flightfile import open_flight
 from flightnav.nav import earth
 from flightnav.nav import kernels as K

@@ -24,13 +24,14 @@ import h5py
 import numpy as np
 import pandas as pd
 import pytest
-from flightnav.nav import attitude as att
-from flightnav.nav import earth
 from pyins import earth as pyins_earth
 from pyins import sim as pyins_sim
 from pyins import strapdown as pyins_strapdown
 from pyins.util import ACCEL_COLS, GYRO_COLS, TRAJECTORY_COLS
 from scipy.spatial.transform import Rotation
+
+from flightnav.nav import attitude as att
+from flightnav.nav import earth
 
 ROOT = Path(__file__).resolve().parents[1]
 # pyins 1.0.1 calls DataFrame.transpose(copy=True), which pandas 3 deprecates; nothing of ours

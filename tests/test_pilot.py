@@ -7,28 +7,31 @@ steps, stopped by ``Aircraft.end_reason``), not the application's flight loop.
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
+import jsbsim
 import numpy as np
 import pytest
+
 from flightnav.flightmodel.aircraft import (
     Aircraft,
     AircraftState,
     Controls,
     InitialConditions,
 )
+from flightnav.flightmodel.input_sources import HandsOff, InputSource, ScriptedStick
 from flightnav.flightmodel.maneuvers import Maneuver, parse_maneuver
 from flightnav.flightmodel.pilot import (
     GAINS,
-    HandsOff,
-    InputSource,
-    ScriptedStick,
     VirtualPilot,
     describe_maneuver,
     gains_for,
 )
+from flightnav.nav.units import DEG, G0
 
-D = math.pi / 180.0
+D = DEG  # (short, for the initial conditions)
 PAPER_IC = InitialConditions(29.0 * D, -95.0 * D, 1000.0, 321.0 * D, 55.0)
 F16_IC = InitialConditions(29.0 * D, -95.0 * D, 3000.0, 321.0 * D, 200.0)
 SIM_HZ = 200
@@ -572,531 +575,13 @@ def test_scripted_stick_rejects_bad_tables():
         ScriptedStick([])
 
 
+
 # ------------------------------------------------------------------------------------------
-# the hot path is bit-identical to the control law as first written
+# golden traces: the compiled law reproduces, bit for bit, the controls and events recorded
+# in tests/data/pilot_golden.npz (by tests/data/make_pilot_golden.py, whose docstring says
+# when regenerating them is legitimate)
 # ------------------------------------------------------------------------------------------
-from flightnav.flightmodel.pilot import (  # noqa: E402
-    _DEG,
-    _FIELD_DEFAULTS,
-    _G,
-    MIN_AIRSPEED_M_S,
-    WOBBLE_PITCH_RATIO,
-    _wrap,
-)
-
-_NOISE_BLOCK = 3 * 1024
-_TWO_PI = 2.0 * math.pi
-
-
-def _field(m, name):
-    v = getattr(m, name)
-    return _FIELD_DEFAULTS.get((m.type, name)) if v is None else v
-
-
-class _ReferencePilot(InputSource):
-    """The virtual pilot in pure Python, as first written: the maneuver sequencing in
-    Python attributes and methods, ``controls`` with attribute lookups, per-call tremor
-    coefficients and no fast paths. :class:`VirtualPilot` (the compiled law) must give
-    bit-identical controls and identical events for the same inputs and seed; it takes the
-    same arguments (no validation)."""
-
-    name = "reference-pilot"
-
-    def __init__(self, maneuvers=(), repeat=False, tremor=0.0, rng=None, aircraft="c172p", gains=None):
-        super().__init__()
-        self.maneuvers = tuple(maneuvers)
-        self.repeat = bool(repeat) and bool(self.maneuvers)
-        self.tremor = float(tremor)
-        self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.gains = gains if gains is not None else gains_for(aircraft)
-        self.index = -1
-        self.maneuver = None
-        self._reset_done = False
-
-    def reset(self, trim, state):
-        self._t = state.t_s
-        self.alt_ref = state.h_m
-        self.hdg_ref = state.heading_rad
-        self.spd_ref = state.airspeed_m_s
-        self._roll, self._pitch, self._rudder, self._thr = trim.roll, trim.pitch, trim.rudder, trim.throttle
-        self._i_roll = self._i_pitch = self._i_rud = self._i_vs = self._i_psi = 0.0
-        self._i_thr = trim.throttle
-        x = state.v_n[2] / max(state.airspeed_m_s, 5.0)
-        self._off_lp = state.pitch_rad - math.asin(max(-0.99, min(0.99, x)))
-        self._theta_c = state.pitch_rad
-        self._pitch_mode_prev = False
-        self._vs_cmd = state.v_n[2]
-        self._n_roll = self._n_pitch = self._n_rud = 0.0
-        self._noise = []
-        self._ni = 0
-        self._tremor_dt = -1.0
-        self._prot_low = False
-        self._prot_high = False
-        self.index = -1
-        self.maneuver = None
-        self._reset_done = True
-        self._trim = trim
-        self._grounded = state.airspeed_m_s < MIN_AIRSPEED_M_S
-        if self._grounded:
-            self._events.append((state.t_s, "pilot", f"virtual pilot needs an airborne start ({state.airspeed_m_s:.1f} m/s): "
-                                                     "holding the trimmed controls"))
-            return
-        self._advance(state)
-
-    # -- maneuver sequencing ------------------------------------------------------------------
-    def _advance(self, s):
-        m = self.maneuver
-        if m is not None and m.type == "wings_level":
-            self.alt_ref = s.h_m
-            self.hdg_ref = s.heading_rad
-        self.index += 1
-        n = len(self.maneuvers)
-        if self.index >= n and self.repeat:
-            self.index = 0
-        if self.index >= n:
-            self.index = n
-            self.maneuver = None
-            self._begin_final(s)
-            return
-        m = self.maneuvers[self.index]
-        self.maneuver = m
-        self._t0 = s.t_s
-        self._bank_lim = min(self.gains.hold_bank, self.gains.bank_limit)
-        self._vs_lim = self.gains.vs_max
-        self._events.append((s.t_s, "maneuver", describe_maneuver(m, s.h_m)))
-        getattr(self, "_begin_" + m.type)(m, s)
-
-    def _begin_final(self, s):
-        self._bank_lim = min(self.gains.hold_bank, self.gains.bank_limit)
-        self._vs_lim = self.gains.vs_max
-        if self.maneuvers:
-            self._events.append((s.t_s, "pilot", f"maneuver list complete: holding {self.alt_ref:.0f} m, "
-                                                 f"heading {math.degrees(self.hdg_ref) % 360:03.0f}, {self.spd_ref:.1f} m/s"))
-        self._update = lambda s, t: (0.0, True, 0.0, False)
-
-    def _limit_bank(self, bank):
-        self._bank_lim = self.gains.bank_limit
-        return min(abs(bank), self.gains.bank_limit)
-
-    def _begin_hold(self, m, s):
-        if m.alt_m is not None:
-            self.alt_ref = m.alt_m
-        if m.heading_rad is not None:
-            self.hdg_ref = m.heading_rad % _TWO_PI
-        if m.airspeed_m_s is not None:
-            self.spd_ref = m.airspeed_m_s
-        self._t_end = s.t_s + m.duration_s
-        self._update = lambda s, t: None if t >= self._t_end else (0.0, True, 0.0, False)
-
-    def _begin_wings_level(self, m, s):
-        self._theta_hold = self._theta_c
-        self._t_end = s.t_s + m.duration_s
-        self._update = lambda s, t: None if t >= self._t_end else (0.0, False, 0.0, True)
-
-    def _begin_turn(self, m, s):
-        target = m.heading_rad % _TWO_PI
-        bank = self._limit_bank(_field(m, "bank_rad"))
-        err = _wrap(target - s.heading_rad)
-        if m.direction == "right":
-            remaining = (target - s.heading_rad) % _TWO_PI
-        elif m.direction == "left":
-            remaining = -((s.heading_rad - target) % _TWO_PI)
-        else:
-            remaining = err
-        if abs(err) < 0.5 * _DEG:
-            remaining = err
-        self.hdg_ref = target
-        self._turn_bank = bank
-        self._turn_remaining = remaining
-        self._turn_last_psi = s.heading_rad
-        rate = _G * math.tan(bank) / max(s.airspeed_m_s, 5.0)
-        self._t_end = s.t_s + 2.0 * abs(remaining) / rate + 60.0
-        self._update = self._upd_turn
-
-    def _upd_turn(self, s, t):
-        psi = s.heading_rad
-        self._turn_remaining -= _wrap(psi - self._turn_last_psi)
-        self._turn_last_psi = psi
-        rem = self._turn_remaining
-        if abs(rem) < 1.0 * _DEG:
-            return None
-        if t >= self._t_end:
-            self._events.append((t, "pilot", f"turn timed out {math.degrees(rem):.0f} deg short"))
-            return None
-        V = s.airspeed_m_s
-        if not V > 5.0:
-            V = 5.0
-        bank = math.atan(V * self.gains.k_psi * abs(rem) / _G)
-        if bank > self._turn_bank:
-            bank = self._turn_bank
-        return (bank if rem > 0 else -bank), False, 0.0, False
-
-    def _begin_climb(self, m, s):
-        self.alt_ref = m.alt_m
-        rate = _field(m, "rate_m_s")
-        self._vs_lim = rate
-        self._t_end = s.t_s + 3.0 * abs(m.alt_m - s.h_m) / rate + 120.0
-        self._update = self._upd_climb
-
-    def _upd_climb(self, s, t):
-        if abs(self.alt_ref - s.h_m) < 3.0:
-            return None
-        if t >= self._t_end:
-            self._events.append((t, "pilot", f"climb timed out {self.alt_ref - s.h_m:.0f} m short"))
-            return None
-        return 0.0, True, 0.0, False
-
-    def _begin_speed(self, m, s):
-        self.spd_ref = m.airspeed_m_s
-        self._t_end = s.t_s + _field(m, "timeout_s")
-        self._t_in = None
-        self._update = self._upd_speed
-
-    def _upd_speed(self, s, t):
-        if abs(s.airspeed_m_s - self.spd_ref) < 1.0:
-            if self._t_in is None:
-                self._t_in = t
-            elif t - self._t_in >= 5.0:
-                return None
-        else:
-            self._t_in = None
-        if t >= self._t_end:
-            self._events.append((t, "pilot", f"speed change timed out at {s.airspeed_m_s:.1f} m/s"))
-            return None
-        return 0.0, True, 0.0, False
-
-    def _begin_roll_doublet(self, m, s):
-        self._amp = self._limit_bank(_field(m, "amplitude_rad"))
-        self._period = _field(m, "period_s")
-        self._update = self._upd_roll_doublet
-
-    def _upd_roll_doublet(self, s, t):
-        x = (t - self._t0) / self._period
-        if x < 0.5:
-            return self._amp, False, 0.0, False
-        if x < 1.0:
-            return -self._amp, False, 0.0, False
-        if x < 1.5:
-            return 0.0, False, 0.0, False
-        return None
-
-    def _begin_pitch_doublet(self, m, s):
-        self._amp = _field(m, "amplitude_rad")
-        self._period = _field(m, "period_s")
-        self._theta_hold = self._theta_c
-        self._update = self._upd_pitch_doublet
-
-    def _upd_pitch_doublet(self, s, t):
-        x = (t - self._t0) / self._period
-        if x < 0.5:
-            return 0.0, True, self._amp, True
-        if x < 1.0:
-            return 0.0, True, -self._amp, True
-        if x < 1.5:
-            return 0.0, True, 0.0, True
-        return None
-
-    def _begin_s_turns(self, m, s):
-        self._amp = self._limit_bank(_field(m, "bank_rad"))
-        self._half = _field(m, "half_period_s")
-        self._count = int(_field(m, "count"))
-        self._update = self._upd_s_turns
-
-    def _upd_s_turns(self, s, t):
-        k = int((t - self._t0) / self._half)
-        if k >= self._count:
-            return None
-        return (self._amp if k % 2 == 0 else -self._amp), False, 0.0, False
-
-    def _begin_wobble(self, m, s):
-        self._roll_amp = self._limit_bank(_field(m, "roll_amplitude_rad"))
-        self._pitch_amp = _field(m, "pitch_amplitude_rad")
-        period = _field(m, "period_s")
-        self._w_roll = _TWO_PI / period
-        self._w_pitch = _TWO_PI / (period * WOBBLE_PITCH_RATIO)
-        self._t_end = s.t_s + m.duration_s
-        self._update = self._upd_wobble
-
-    def _upd_wobble(self, s, t):
-        if t >= self._t_end:
-            return None
-        x = t - self._t0
-        return (self._roll_amp * math.sin(self._w_roll * x), True,
-                self._pitch_amp * math.sin(self._w_pitch * x), False)
-
-    # -- the control law --------------------------------------------------------------------
-    def controls(self, s: AircraftState) -> Controls:  # noqa: C901
-        if not self._reset_done:
-            raise RuntimeError("VirtualPilot.controls() called before reset()")
-        if self._grounded:
-            return self._trim
-        g = self.gains
-        t = s.t_s
-        dt = t - self._t
-        if dt < 0.0:
-            dt = 0.0
-        elif dt > 0.5:
-            dt = 0.5
-        self._t = t
-        V = s.airspeed_m_s
-        if V < 5.0:
-            V = 5.0
-        phi = s.roll_rad
-        theta = s.pitch_rad
-        h = s.h_m
-
-        # -- maneuver logic: bank/pitch additions and modes --------------------------------
-        upd = self._update(s, t)
-        n_adv = 0
-        while upd is None:  # maneuver finished: next one, same tick
-            n_adv += 1
-            if n_adv > len(self.maneuvers):  # a repeated list of zero-length maneuvers
-                self.repeat = False
-                self._events.append((t, "pilot", "repeated maneuver list takes no time: repeat stopped"))
-            self._advance(s)
-            upd = self._update(s, t)
-        bank_add, hdg_hold, pitch_add, pitch_mode = upd
-        bank_lim = self._bank_lim
-
-        # -- protection (calibrated airspeed) -------------------------------------------
-        cas = s.calibrated_airspeed_m_s
-        low = g.v_low - cas  # > 0: below the low-speed limit
-        high = cas - g.v_high  # > 0: above the high-speed limit
-        if self._prot_low:
-            if low < -3.0:
-                self._prot_low = False
-                self._events.append((t, "protection", f"speed recovered: {cas:.1f} m/s calibrated"))
-        elif low > 0.0:
-            self._prot_low = True
-            self._events.append((t, "protection", f"low speed: {cas:.1f} m/s calibrated, nose down and full power"))
-        if self._prot_high:
-            if high < -5.0:
-                self._prot_high = False
-                self._events.append((t, "protection", f"speed back in range: {cas:.1f} m/s calibrated"))
-        elif high > 0.0:
-            self._prot_high = True
-            self._events.append((t, "protection", f"overspeed: {cas:.1f} m/s calibrated, nose up and idle"))
-        prot = self._prot_low or self._prot_high
-        if self._prot_low:
-            bank_lim *= 0.5
-
-        # -- lateral: heading -> bank command --------------------------------------------
-        phi_c = bank_add
-        if hdg_hold:
-            e_psi = _wrap(self.hdg_ref - s.heading_rad)
-            rate_c = g.k_psi * e_psi + self._i_psi
-            if -0.05 < e_psi < 0.05:
-                self._i_psi += g.ki_psi * e_psi * dt
-                lim_i = 0.2 * _DEG
-                if self._i_psi > lim_i:
-                    self._i_psi = lim_i
-                elif self._i_psi < -lim_i:
-                    self._i_psi = -lim_i
-            phi_c += math.atan(V * rate_c / _G)
-        if phi_c > bank_lim:
-            phi_c = bank_lim
-        elif phi_c < -bank_lim:
-            phi_c = -bank_lim
-
-        # -- bank -> roll stick -------------------------------------------------------------
-        scale = (g.v_ref / V) ** g.speed_exp
-        e_phi = phi_c - phi
-        p_c = g.k_bank * e_phi
-        if p_c > g.p_max:
-            p_c = g.p_max
-        elif p_c < -g.p_max:
-            p_c = -g.p_max
-        roll_raw = g.roll_stick_per_p * scale * (p_c + g.k_p * (p_c - s.p)) + self._i_roll
-        if -0.1 < e_phi < 0.1 and -0.9 < roll_raw < 0.9:
-            self._i_roll += g.ki_bank * e_phi * dt
-            if self._i_roll > 0.3:
-                self._i_roll = 0.3
-            elif self._i_roll < -0.3:
-                self._i_roll = -0.3
-
-        # -- speed target, kept inside the protection limits (5 and 8 m/s calibrated) --------
-        spd = self.spd_ref
-        if cas > 1.0:
-            x = V / cas  # true / calibrated airspeed
-            if spd < (g.v_low + 5.0) * x:
-                spd = (g.v_low + 5.0) * x
-            elif spd > (g.v_high - 8.0) * x:
-                spd = (g.v_high - 8.0) * x
-
-        # -- vertical: altitude -> vs -> pitch command ------------------------------------
-        vs = s.v_n[2]
-        # attitude offset of the flight path (angle of attack and sideslip seen in pitch),
-        # low-passed: theta_c - theta is a flight-path error below ~0.1 Hz, a pitch
-        # attitude error above
-        x = vs / V
-        off = theta - math.asin(x if -0.99 < x < 0.99 else (0.99 if x > 0 else -0.99))
-        self._off_lp += (off - self._off_lp) * (dt / g.offset_tau_s if dt < g.offset_tau_s else 1.0)
-        if pitch_mode:
-            theta_c = self._theta_hold + pitch_add
-            vs_c = vs_base = 0.0
-            self._vs_cmd = vs
-            self._pitch_mode_prev = True
-        else:
-            vs_lim = self._vs_lim
-            e_h = self.alt_ref - h
-            vs_c = g.k_h * e_h
-            if e_h > 0.0:  # no faster than a level-off at 0.8 vs_accel can stop
-                x = math.sqrt(1.6 * g.vs_accel * e_h)
-                if vs_c > x:
-                    vs_c = x
-            else:
-                x = -math.sqrt(-1.6 * g.vs_accel * e_h)
-                if vs_c < x:
-                    vs_c = x
-            if vs_c > vs_lim:
-                vs_c = vs_lim
-            elif vs_c < -vs_lim:
-                vs_c = -vs_lim
-            # energy: give up climb (descent) rate when the speed falls (rises) too far
-            dv = spd - V
-            m = g.speed_margin * spd
-            if vs_c > 0.0 and dv > m:
-                vs_c *= max(0.0, 1.0 - (dv - m) / m)
-            elif vs_c < 0.0 and dv < -1.5 * m:
-                vs_c *= max(0.0, 1.0 - (-dv - 1.5 * m) / (1.5 * m))
-            d = g.vs_accel * dt  # vertical acceleration limit: smooth pitch-overs
-            x = vs_c - self._vs_cmd
-            vs_c = self._vs_cmd + (d if x > d else (-d if x < -d else x))
-            if pitch_add == 0.0:  # ... that does not run away from what the aircraft achieves
-                d = g.vs_track
-                if vs_c > vs + d:
-                    vs_c = vs + d
-                elif vs_c < vs - d:
-                    vs_c = vs - d
-            self._vs_cmd = vs_c
-            vs_base = vs_c
-            if pitch_add != 0.0:  # pitch excitation on top of the path: do not fight it
-                vs_c += V * math.sin(pitch_add)
-            x = vs_c / V
-            gamma_c = math.asin(x if -0.9 < x < 0.9 else (0.9 if x > 0 else -0.9))
-            base = gamma_c + self._off_lp + g.k_vs * (vs_c - vs) / V
-            if self._pitch_mode_prev:  # bumpless transfer from pitch hold
-                x = self._theta_c - base
-                self._i_vs = 0.15 if x > 0.15 else (-0.15 if x < -0.15 else x)
-                self._pitch_mode_prev = False
-            theta_c = base + self._i_vs
-            if not prot and g.pitch_min < theta_c < g.pitch_max:
-                self._i_vs += g.ki_vs * (vs_c - vs) / V * dt
-                if self._i_vs > 0.15:
-                    self._i_vs = 0.15
-                elif self._i_vs < -0.15:
-                    self._i_vs = -0.15
-        # nose down from 3 m/s above the low limit, nose up from 5 m/s below the high one
-        if low > -3.0:
-            theta_c -= g.k_prot * (low + 3.0)
-        elif high > -5.0:
-            theta_c += g.k_prot * (high + 5.0)
-        if theta_c > g.pitch_max:
-            theta_c = g.pitch_max
-        elif theta_c < g.pitch_min:
-            theta_c = g.pitch_min
-        self._theta_c = theta_c
-
-        # -- pitch -> pitch stick -----------------------------------------------------------
-        e_th = theta_c - theta
-        q_c = g.k_theta * e_th
-        if q_c > g.q_max:
-            q_c = g.q_max
-        elif q_c < -g.q_max:
-            q_c = -g.q_max
-        if -1.2 < phi < 1.2:
-            q_c += _G / V * math.sin(phi) * math.tan(phi)
-        pitch_raw = g.pitch_stick_per_q * scale * (q_c + g.k_q * (q_c - s.q)) + self._i_pitch
-        nz = s.nz
-        if nz > g.nz_max:
-            pitch_raw -= g.k_nz * (nz - g.nz_max)
-        elif nz < g.nz_min:
-            pitch_raw += g.k_nz * (g.nz_min - nz)
-        if -0.05 < e_th < 0.05 and -0.9 < pitch_raw < 0.9:
-            self._i_pitch += g.ki_theta * e_th * dt
-            if self._i_pitch > 0.5:
-                self._i_pitch = 0.5
-            elif self._i_pitch < -0.5:
-                self._i_pitch = -0.5
-
-        # -- rudder: coordination and yaw damping ---------------------------------------
-        beta = s.beta_rad
-        r_c = _G * math.sin(phi) * math.cos(theta) / V
-        rud_raw = self._i_rud + g.k_beta * beta - g.k_r * (s.r - r_c)
-        if -0.9 < rud_raw < 0.9:
-            self._i_rud += g.ki_beta * beta * dt
-            if self._i_rud > 0.3:
-                self._i_rud = 0.3
-            elif self._i_rud < -0.3:
-                self._i_rud = -0.3
-
-        # -- throttle: airspeed ---------------------------------------------------------
-        e_v = spd - V
-        p_thr = g.k_v * e_v
-        if p_thr > 0.3:
-            p_thr = 0.3
-        elif p_thr < -0.3:
-            p_thr = -0.3
-        thr_raw = self._i_thr + p_thr + g.thr_per_vs * vs_base
-        if -0.1 * spd < e_v < 0.1 * spd and not (
-            (thr_raw >= 1.0 and e_v > 0.0) or (thr_raw <= 0.0 and e_v < 0.0) or prot
-        ):
-            self._i_thr += g.ki_v * e_v * dt
-            if self._i_thr > 1.0:
-                self._i_thr = 1.0
-            elif self._i_thr < 0.0:
-                self._i_thr = 0.0
-        if self._prot_low:
-            thr_raw = 1.0
-        elif self._prot_high:
-            thr_raw = 0.0
-
-        # -- rate limits ------------------------------------------------------------------
-        d = g.roll_rate * dt
-        x = roll_raw - self._roll
-        self._roll += d if x > d else (-d if x < -d else x)
-        d = g.pitch_rate * dt
-        x = pitch_raw - self._pitch
-        self._pitch += d if x > d else (-d if x < -d else x)
-        d = g.rudder_rate * dt
-        x = rud_raw - self._rudder
-        self._rudder += d if x > d else (-d if x < -d else x)
-        d = g.throttle_rate * dt
-        x = thr_raw - self._thr
-        self._thr += d if x > d else (-d if x < -d else x)
-        # keep the held positions inside the travel
-        self._roll = 1.0 if self._roll > 1.0 else (-1.0 if self._roll < -1.0 else self._roll)
-        self._pitch = 1.0 if self._pitch > 1.0 else (-1.0 if self._pitch < -1.0 else self._pitch)
-        self._rudder = 1.0 if self._rudder > 1.0 else (-1.0 if self._rudder < -1.0 else self._rudder)
-        self._thr = 1.0 if self._thr > 1.0 else (0.0 if self._thr < 0.0 else self._thr)
-
-        roll, pitch, rudder = self._roll, self._pitch, self._rudder
-        if self.tremor > 0.0 and dt > 0.0:
-            i = self._ni
-            nb = self._noise
-            if i + 3 > len(nb):
-                nb = self._noise = self.rng.standard_normal(_NOISE_BLOCK).tolist()
-                i = 0
-            if dt != self._tremor_dt:
-                self._tremor_dt = dt
-                self._tremor_a = math.exp(-dt / g.tremor_tau_s)
-                self._tremor_b = self.tremor * math.sqrt(1.0 - self._tremor_a ** 2)
-            a = self._tremor_a
-            b = self._tremor_b
-            self._n_roll = a * self._n_roll + b * nb[i]
-            self._n_pitch = a * self._n_pitch + b * nb[i + 1]
-            self._n_rud = a * self._n_rud + 0.5 * b * nb[i + 2]
-            self._ni = i + 3
-            roll += self._n_roll
-            pitch += self._n_pitch
-            rudder += self._n_rud
-        return Controls(
-            1.0 if roll > 1.0 else (-1.0 if roll < -1.0 else roll),
-            1.0 if pitch > 1.0 else (-1.0 if pitch < -1.0 else pitch),
-            1.0 if rudder > 1.0 else (-1.0 if rudder < -1.0 else rudder),
-            self._thr,
-        )
-
+GOLDEN_FILE = Path(__file__).resolve().parent / "data" / "pilot_golden.npz"
 
 _ALL_TYPES = [
     {"type": "hold", "duration_s": 6.0},
@@ -1113,41 +598,71 @@ _ALL_TYPES = [
 ]
 
 
-class _Twin(InputSource):
-    """Flies ``fast``; feeds ``ref`` the same states and checks it agrees exactly."""
+class _Recorder(InputSource):
+    """Passes ``src``'s controls and events through and keeps the controls (``log``)."""
 
-    def __init__(self, fast, ref):
+    def __init__(self, src):
         super().__init__()
-        self.fast, self.ref, self.n = fast, ref, 0
+        self.src, self.log = src, []
 
     def reset(self, trim, state):
-        self.fast.reset(trim, state)
-        self.ref.reset(trim, state)
-        assert self.fast.drain_events() == self.ref.drain_events()
+        self.src.reset(trim, state)
+        self._events.extend(self.src.drain_events())
 
     def controls(self, state):
-        c, r = self.fast.controls(state), self.ref.controls(state)
-        assert type(c) is Controls and tuple(c) == tuple(r), (state.t_s, c, r)
-        ev = self.fast.drain_events()
-        assert ev == self.ref.drain_events()
-        self._events.extend(ev)
-        self.n += 1
+        c = self.src.controls(state)
+        assert type(c) is Controls
+        self.log.append(tuple(c))
+        self._events.extend(self.src.drain_events())
         return c
 
 
-def _pair(tables, aircraft="c172p", tremor=0.01, seed=3, **kw):
-    mans = [parse_maneuver(t, where=f"test[{i}]") for i, t in enumerate(tables)]
-    return (VirtualPilot(mans, tremor=tremor, rng=np.random.default_rng(seed), aircraft=aircraft, **kw),
-            _ReferencePilot(mans, tremor=tremor, rng=np.random.default_rng(seed), aircraft=aircraft, **kw))
+def _kinematic_flight(source, n_ticks, rng, dt=0.04, on_tick=None):
+    """Fly ``source`` on a crude point-mass response to the sticks (roll stick -> roll rate,
+    pitch stick -> pitch rate, throttle -> speed), with some noise: good enough for every
+    maneuver to end; returns the states."""
+    t, h, psi, phi, theta, V = 0.0, 1000.0, 0.0, 0.0, 0.03, 55.0
+    p = q = r = 0.0
+    states = []
+    for k in range(n_ticks):
+        gam = theta - 0.03
+        st = fake_state(
+            t, h_m=h, v_n=(V * math.sin(psi) * math.cos(gam), V * math.cos(psi) * math.cos(gam), V * math.sin(gam)),
+            roll_rad=phi, pitch_rad=theta, heading_rad=psi % (2 * math.pi), p=p, q=q, r=r,
+            nz=1.0 / max(math.cos(phi), 0.3) + q * V / G0, airspeed_m_s=V, calibrated_airspeed_m_s=0.95 * V,
+            beta_rad=rng.normal(0.0, 0.003),
+        )
+        states.append(st)
+        if on_tick is not None:
+            on_tick(k)
+        c = source.controls(st)
+        p = c.roll + rng.normal(0.0, 0.01)
+        q = c.pitch / 1.8 + rng.normal(0.0, 0.002)
+        phi += p * dt
+        theta += q * dt
+        r = G0 * math.tan(phi) / V
+        psi += r * dt
+        h += V * math.sin(gam) * dt
+        V += (3.0 * (c.throttle - 0.6) - G0 * math.sin(gam)) * dt
+        t = (k + 1) * dt
+    return states
 
 
-def test_controls_bit_identical_to_reference_on_synthetic_states():
-    # states the control law can meet, and some it should not (protection, big banks and
-    # load factors, jittered / zero / long time steps, extreme flight-path angles)
+def _golden_pilot(tables, aircraft="c172p", tremor=0.01, seed=3, **kw) -> VirtualPilot:
+    return pilot(tables, tremor=tremor, seed=seed, aircraft=aircraft, **kw)
+
+
+# Each golden flight flies a VirtualPilot, checks what the flight must show whatever the
+# law's exact numbers, and returns (controls: float64 (ticks, 4), events). They are the
+# flights the compiled law was once held bit-identical on against the pure-Python law.
+def _golden_synthetic():
+    """States the law can meet and some it should not (both protections, big banks and load
+    factors, jittered / zero / long time steps, extreme flight-path angles), every maneuver
+    type repeated, the tremor and then the gains changed on the way."""
     rng = np.random.default_rng(42)
-    fast, ref = _pair(_ALL_TYPES + [{"type": "hold", "duration_s": 1.0}], repeat=True)
-    twin = _Twin(fast, ref)
-    twin.reset(TRIM, fake_state())
+    src = _golden_pilot(_ALL_TYPES + [{"type": "hold", "duration_s": 1.0}], repeat=True)
+    rec = _Recorder(src)
+    rec.reset(TRIM, fake_state())
     t, h, hdg = 0.0, 1000.0, 0.0
     for k in range(6000):
         t += (0.04 + rng.normal(0.0, 1e-13)) if k % 97 else float(rng.choice([0.0, 0.6, 0.02]))
@@ -1160,107 +675,156 @@ def test_controls_bit_identical_to_reference_on_synthetic_states():
             heading_rad=hdg, p=rng.normal(0.0, 0.2), q=rng.normal(0.0, 0.1), r=rng.normal(0.0, 0.1),
             nz=rng.normal(1.0, 0.8), airspeed_m_s=v, calibrated_airspeed_m_s=0.95 * v, beta_rad=rng.normal(0.0, 0.02),
         )
-        if k == 3000:  # the public knobs still work, and the same way
-            for src in (fast, ref):
-                src.tremor = 0.03
+        if k == 3000:  # the public knobs
+            src.tremor = 0.03
         if k == 4500:
-            for src in (fast, ref):
-                src.gains = GAINS["f16"]
-        twin.controls(st)
-    kinds = {kind for _, kind, _ in twin.drain_events()}
+            src.gains = GAINS["f16"]
+        rec.controls(st)
+    events = rec.drain_events()
+    kinds = {kind for _, kind, _ in events}
     assert {"maneuver", "protection"} <= kinds
+    details = " ".join(d for _, kind, d in events if kind == "protection")
+    assert "low speed" in details and "overspeed" in details
+    return np.array(rec.log), events
 
 
-@pytest.mark.parametrize("aircraft,ic,duration", [("c172p", PAPER_IC, 150.0), ("f16", F16_IC, 60.0)])
-def test_controls_bit_identical_to_reference_in_flight(aircraft, ic, duration):
-    twin = _Twin(*_pair(_ALL_TYPES, aircraft=aircraft))
-    f = fly(twin, duration, aircraft, ic)
-    assert f.end is None and twin.n == int(duration * SIM_HZ / DIV)
+def _golden_flight(aircraft, ic, duration):
+    """Every maneuver type in JSBSim (the C172 for 150 s, the F16 for 60 s)."""
+    f = fly(_golden_pilot(_ALL_TYPES, aircraft=aircraft), duration, aircraft, ic)
+    assert f.end is None and len(f.controls) == int(duration * SIM_HZ / DIV)
+    return np.array([tuple(c) for c in f.controls]), f.events
 
 
-def _kinematic_flight(twin, n_ticks, rng, dt=0.04, on_tick=None):
-    """Fly ``twin`` on a crude point-mass response to the sticks (roll stick -> roll rate,
-    pitch stick -> pitch rate, throttle -> speed), with some noise: good enough for every
-    maneuver to end; returns the states."""
-    t, h, psi, phi, theta, V = 0.0, 1000.0, 0.0, 0.0, 0.03, 55.0
-    p = q = r = 0.0
-    states = []
-    for k in range(n_ticks):
-        gam = theta - 0.03
-        st = fake_state(
-            t, h_m=h, v_n=(V * math.sin(psi) * math.cos(gam), V * math.cos(psi) * math.cos(gam), V * math.sin(gam)),
-            roll_rad=phi, pitch_rad=theta, heading_rad=psi % (2 * math.pi), p=p, q=q, r=r,
-            nz=1.0 / max(math.cos(phi), 0.3) + q * V / _G, airspeed_m_s=V, calibrated_airspeed_m_s=0.95 * V,
-            beta_rad=rng.normal(0.0, 0.003),
-        )
-        states.append(st)
-        if on_tick is not None:
-            on_tick(k)
-        c = twin.controls(st)
-        p = c.roll + rng.normal(0.0, 0.01)
-        q = c.pitch / 1.8 + rng.normal(0.0, 0.002)
-        phi += p * dt
-        theta += q * dt
-        r = _G * math.tan(phi) / V
-        psi += r * dt
-        h += V * math.sin(gam) * dt
-        V += (3.0 * (c.throttle - 0.6) - _G * math.sin(gam)) * dt
-        t = (k + 1) * dt
-    return states
-
-
-def test_controls_bit_identical_to_reference_closed_loop():
-    # every maneuver type flown to its end (and the list repeated), the tremor changed at
-    # some point: the compiled law and the pure-Python one agree exactly, events included
+def _golden_closed_loop():
+    """Every maneuver type flown to its end on a point-mass response, the list repeated, a
+    speed change timing out, the tremor changed at some point."""
     rng = np.random.default_rng(5)
     tables = _ALL_TYPES + [{"type": "speed", "airspeed_m_s": 70.0, "timeout_s": 8.0}]  # times out
-    fast, ref = _pair(tables, repeat=True)
-    twin = _Twin(fast, ref)
-    twin.reset(TRIM, fake_state())
+    src = _golden_pilot(tables, repeat=True)
+    rec = _Recorder(src)
+    rec.reset(TRIM, fake_state())
 
     def knobs(k):
         if k == 4000:
-            for src in (fast, ref):
-                src.tremor = 0.02
-            ref._tremor_dt = -1.0  # see test_tremor_change_applies_from_the_next_tick
+            src.tremor = 0.02
 
-    _kinematic_flight(twin, 15000, rng, on_tick=knobs)
-    ev = twin.drain_events()
-    assert [kind for _, kind, _ in ev].count("maneuver") >= 2 * len(tables)  # each one ended, twice
-    assert any("speed change timed out" in d for _, kind, d in ev if kind == "pilot")
+    _kinematic_flight(rec, 15000, rng, on_tick=knobs)
+    events = rec.drain_events()
+    assert [kind for _, kind, _ in events].count("maneuver") >= 2 * len(tables)  # each one ended, twice
+    assert any("speed change timed out" in d for _, kind, d in events if kind == "pilot")
+    return np.array(rec.log), events
 
 
-def test_timeouts_and_events_match_reference():
-    # climbs, turns and speed changes that cannot finish: same timeout events at the same tick
+def _golden_timeouts():
+    """Climbs, turns and speed changes that cannot finish (the state never changes): their
+    timeout events, then the final hold."""
     tables = [{"type": "climb", "alt_m": 1100.0, "rate_m_s": 3.0},
               {"type": "turn", "heading_deg": 90.0, "bank_deg": 20.0},
               {"type": "speed", "airspeed_m_s": 60.0, "timeout_s": 5.0},
               {"type": "hold", "duration_s": 2.0}]
-    twin = _Twin(*_pair(tables, tremor=0.0))
-    twin.reset(TRIM, fake_state())
+    rec = _Recorder(_golden_pilot(tables, tremor=0.0))
+    rec.reset(TRIM, fake_state())
     for k in range(int(360.0 / 0.04)):
-        twin.controls(fake_state(0.04 * (k + 1)))
-    details = [d for _, kind, d in twin.drain_events() if kind == "pilot"]
+        rec.controls(fake_state(0.04 * (k + 1)))
+    events = rec.drain_events()
+    details = [d for _, kind, d in events if kind == "pilot"]
     assert details[:3] == ["climb timed out 100 m short", "turn timed out 90 deg short",
                            "speed change timed out at 55.0 m/s"]
     assert details[3].startswith("maneuver list complete")
+    return np.array(rec.log), events
+
+
+def _golden_tremor_change():
+    """A constant time step (0.0625 s, exact), the tremor changed at tick 100 and the gains
+    at tick 150: each change takes effect at the next tick."""
+    src = _golden_pilot([{"type": "hold", "duration_s": 100.0}], tremor=0.01)
+    rec = _Recorder(src)
+    rec.reset(TRIM, fake_state())
+    for k in range(200):
+        if k == 100:
+            src.tremor = 0.04
+        if k == 150:
+            src.gains = GAINS["f16"]
+        rec.controls(fake_state(0.0625 * (k + 1)))
+    assert src.tremor == 0.04 and src.gains is GAINS["f16"]
+    return np.array(rec.log), rec.drain_events()
+
+
+#: name -> (flight, flown in JSBSim, stride): what tests/data/make_pilot_golden.py records. The
+#: file keeps every ``stride``-th tick's controls (every tick of the short flights) and a
+#: SHA-256 of all of them, so the comparison is exact at every tick and the file stays small.
+GOLDEN_FLIGHTS = {
+    "synthetic": (_golden_synthetic, False, 4),
+    "flight_c172p": (lambda: _golden_flight("c172p", PAPER_IC, 150.0), True, 1),
+    "flight_f16": (lambda: _golden_flight("f16", F16_IC, 60.0), True, 1),
+    "closed_loop": (_golden_closed_loop, False, 10),
+    "timeouts": (_golden_timeouts, False, 1),
+    "tremor_change": (_golden_tremor_change, False, 1),
+}
+
+
+def golden_arrays(name, controls, events, stride) -> dict:
+    """The npz entries of one golden flight (events as three arrays: no pickles)."""
+    c = np.ascontiguousarray(controls, dtype="<f8")
+    assert c.ndim == 2 and c.shape[1] == 4
+    return {
+        f"{name}.ticks": np.array(len(c)),
+        f"{name}.stride": np.array(stride),
+        f"{name}.controls": c[::stride],
+        f"{name}.sha256": np.array(hashlib.sha256(c.tobytes()).hexdigest()),
+        f"{name}.event_t": np.array([e[0] for e in events], dtype="<f8"),
+        f"{name}.event_kind": np.array([e[1] for e in events], dtype=np.str_),
+        f"{name}.event_detail": np.array([e[2] for e in events], dtype=np.str_),
+    }
+
+
+@pytest.fixture(scope="module")
+def golden():
+    assert GOLDEN_FILE.exists(), f"{GOLDEN_FILE} is missing: python tests/data/make_pilot_golden.py records it"
+    with np.load(GOLDEN_FILE) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.mark.parametrize("name", list(GOLDEN_FLIGHTS))
+def test_pilot_reproduces_golden_trace(golden, name):
+    make, in_jsbsim, stride = GOLDEN_FLIGHTS[name]
+    recorded_on = str(golden["jsbsim_version"])
+    if in_jsbsim and recorded_on != jsbsim.__version__:
+        pytest.skip(f"{name} was recorded on JSBSim {recorded_on}, this is JSBSim {jsbsim.__version__}: "
+                    "the flight itself differs (re-record with tests/data/make_pilot_golden.py)")
+    assert int(golden[f"{name}.stride"]) == stride
+    controls, events = make()
+    got = golden_arrays(name, controls, events, stride)
+    assert int(got[f"{name}.ticks"]) == int(golden[f"{name}.ticks"])
+    got_c, want_c = got[f"{name}.controls"], golden[f"{name}.controls"]
+    if not np.array_equal(got_c, want_c):
+        bad = np.flatnonzero(np.any(got_c != want_c, axis=1))
+        k = int(bad[0])
+        pytest.fail(f"{name}: {bad.size} of the {len(want_c)} ticks kept differ from the golden trace, the first at "
+                    f"tick {k * stride}: {tuple(map(float, got_c[k]))} != {tuple(map(float, want_c[k]))}")
+    assert str(got[f"{name}.sha256"]) == str(golden[f"{name}.sha256"]), "a tick between those kept differs"
+    for part in ("event_t", "event_kind", "event_detail"):
+        assert np.array_equal(got[f"{name}.{part}"], golden[f"{name}.{part}"]), part
 
 
 def test_tremor_change_applies_from_the_next_tick():
-    # with a constant time step too (the pure-Python law kept the old coefficients until
-    # the time step changed): compared with the reference made to forget its coefficients
-    fast, ref = _pair([{"type": "hold", "duration_s": 100.0}], tremor=0.01)
-    twin = _Twin(fast, ref)
-    twin.reset(TRIM, fake_state())
-    for k in range(200):  # dt = 0.0625 s exactly
-        if k == 100:
-            fast.tremor = ref.tremor = 0.04
-            ref._tremor_dt = -1.0
-        if k == 150:
-            fast.gains = ref.gains = GAINS["f16"]
-            ref._tremor_dt = -1.0
-        twin.controls(fake_state(0.0625 * (k + 1)))
-    assert fast.tremor == 0.04 and fast.gains is GAINS["f16"]
+    # a constant time step, so nothing but the change itself can renew the tremor filter's
+    # coefficients: the controls are those of an unchanged pilot up to the change and differ
+    # from the very next tick on
+    def run(change_at):
+        src = pilot([{"type": "hold", "duration_s": 100.0}], tremor=0.01, seed=3)
+        src.reset(TRIM, fake_state())
+        out = []
+        for k in range(120):
+            if k == change_at:
+                src.tremor = 0.04
+            out.append(tuple(src.controls(fake_state(0.0625 * (k + 1)))))
+        return np.array(out)
+
+    same, changed = run(None), run(100)
+    assert np.array_equal(same[:100], changed[:100])
+    assert np.all(same[100:, 0] != changed[100:, 0])
+    assert np.all(same[100:, 1] != changed[100:, 1])
 
 
 def test_states_of_another_layout_or_type():
@@ -1272,7 +836,7 @@ def test_states_of_another_layout_or_type():
     import flightnav.flightmodel.pilot as P
 
     assert P._STATE_AS_IS is AircraftState  # it has the layout of flightmodel._pilot_law.STATE_FIELDS
-    a, b = _pair(SHORT)
+    a = _golden_pilot(SHORT)
     a.reset(TRIM, fake_state())
     b = VirtualPilot(a.maneuvers, tremor=0.01, rng=np.random.default_rng(3))
     b.reset(TRIM, fake_state())
@@ -1301,16 +865,3 @@ def test_same_seed_twice_gives_identical_arrays():
     a, b, c = run(9), run(9), run(10)
     assert a.shape == (3000, 4) and np.array_equal(a, b)
     assert not np.array_equal(a, c)
-
-
-class _Recorder(InputSource):
-    """Passes ``src``'s controls through and keeps them."""
-
-    def __init__(self, src):
-        super().__init__()
-        self.src, self.log = src, []
-
-    def controls(self, state):
-        c = self.src.controls(state)
-        self.log.append(tuple(c))
-        return c

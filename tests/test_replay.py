@@ -6,10 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import flightnav.app.replay as R
 import numpy as np
 import pytest
 from clitools import without_compile_note
+
+import flightnav.app.replay as R
 from flightnav.app.run import fly_scenario
 from flightnav.app.scenario import load_scenario
 from flightnav.nav import metrics
@@ -28,13 +29,15 @@ def maneuvering(tmp_path_factory):
 
 
 def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "flightnav.app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "flightnav.app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout)
 
 
 def test_error_free_sensors_reproduce_the_truth(maneuvering):
     """Issue 3: ideal sensors, no initial error -> < 0.1 m horizontal and < 1 arcsec attitude."""
     for vertical in ("height-aid", "baro"):
-        res = R.replay(maneuvering, R.ReplaySettings(imu="ideal", baro="ideal", initial_errors="none", vertical=vertical, filter="none"))
+        res = R.replay(maneuvering, R.ReplaySettings(imu="ideal", baro="ideal", initial_errors="none", vertical=vertical,
+                                                     filter="none"))
         s = res.summary["sins"]
         assert res.summary["duration_s"] == pytest.approx(600.0, abs=0.01)
         assert s["horizontal_position_error_m"]["max"] < 0.1, (vertical, s)
@@ -52,7 +55,15 @@ def test_paper_sensors_drift_and_the_summary_has_the_documented_keys(maneuvering
     for q in s["sins"].values():
         assert set(q) == {"rms", "max", "final"} and all(math.isfinite(v) for v in q.values())
     h = s["sins"]["horizontal_position_error_m"]
-    assert 1.0 < h["max"] < 5000.0  # the paper IMU and default alignment errors drift, boundedly in 10 min
+    # Free-inertial drift in T = 600 s (well under the 84-min Schuler period, where the polynomial
+    # growths below bound the Schuler-limited ones), per horizontal axis, 1-sigma, from the paper IMU
+    # and the default initial errors: position 3 m; velocity 0.1 m/s * T = 60 m; tilt 10 arcsec,
+    # g*phi*T^2/2 = 86 m; heading 1 arcmin times the velocity change (<= 2 * 55 m/s) * T = 19 m; accel
+    # Markov 1e-5 g * T^2/2 = 18 m; gyro Markov 0.01 deg/h * g*T^3/6 = 17 m; noises < 1 m: 109 m rss,
+    # plus 35 m from the fixed (+) biases. Bound: sqrt(2) * (35 + 4 * 109) = 666 m. The lower bound says
+    # the sensor errors are applied: a horizontal error under 10 m has a probability of 0.4 %.
+    # (Measured: 87 m; 70 to 177 m with replay seeds 1 to 5.)
+    assert 10.0 < h["max"] < 666.0
     assert s["settings"]["vertical_channel"] == "baro" and "barometric" in s["settings"]["sins"]
     # the baro loop keeps the height within tens of metres
     assert s["sins"]["vertical_position_error_m"]["max"] < 30.0
@@ -82,7 +93,8 @@ def test_replay_is_deterministic_and_block_independent(maneuvering, monkeypatch)
 
 
 def test_single_sample_attitude_is_selectable_and_worse_in_maneuvers(maneuvering):
-    two = R.replay(maneuvering, R.ReplaySettings(imu="ideal", baro="ideal", initial_errors="none", vertical="height-aid", filter="none"))
+    two = R.replay(maneuvering, R.ReplaySettings(imu="ideal", baro="ideal", initial_errors="none", vertical="height-aid",
+                                                 filter="none"))
     one = R.replay(maneuvering, R.ReplaySettings(imu="ideal", baro="ideal", initial_errors="none", vertical="height-aid",
                                                  attitude="single-sample", filter="none"))
     assert "single-sample" in one.summary["settings"]["sins"]
@@ -97,7 +109,8 @@ def test_cli_writes_summary_and_report(maneuvering, tmp_path):
     assert "horizontal error rms" in p.stdout and str(summary) in p.stdout
     s = json.loads(summary.read_text())
     assert s["runs"] == 1 and s["duration_s"] == pytest.approx(600.0, abs=0.01)
-    assert set(s["sins"]) == {"horizontal_position_error_m", "vertical_position_error_m", "velocity_error_m_s", "attitude_error_deg"}
+    assert set(s["sins"]) == {"horizontal_position_error_m", "vertical_position_error_m", "velocity_error_m_s",
+                              "attitude_error_deg"}
     assert s["settings"]["imu"] == "navigation"
     pngs = sorted(x.name for x in report.glob("*.png"))
     assert pngs == sorted(["attitude_error.png", "fig4_position_error.png", "fig5_velocity_error.png", "height_error.png",
@@ -181,7 +194,14 @@ def test_filter_beats_the_receiver_and_is_consistent(maneuvering):
     assert sb["horizontal_position_error_m"]["rms"] < s["sins"]["horizontal_position_error_m"]["rms"]
     assert sb["rejected_updates"] <= 2 and sb["updates"] >= 590
     nees = sb["nees"]
-    assert 5.0 < nees["mean"] < 40.0 and nees["runs"] == 1 and nees["dof"] == 15
+    # A consistent 15-state filter's NEES is chi-square with 15 dof at each epoch. The 601 epochs of one
+    # 10-min run are correlated over minutes (integrated autocorrelation time measured 90 to 170 s: the
+    # run is worth about 4 to 7 independent draws), so their mean spreads at most like one draw: its
+    # 95 % band is chi2(15)'s, 6.26 to 27.49. (Measured: 8.9; 8.9 to 17.8 with replay seeds 1 to 5.)
+    from scipy.stats import chi2
+
+    lo, hi = chi2.ppf([0.025, 0.975], 15)
+    assert lo < nees["mean"] < hi and nees["runs"] == 1 and nees["dof"] == 15
     ep = res.runs[0].ep
     assert ep["sigma"].shape[1] == 15 and np.all(np.isfinite(ep["nees"]))
 

@@ -8,12 +8,16 @@ import subprocess
 import sys
 from pathlib import Path
 
-import flightnav.app.replay as R
 import h5py
 import numpy as np
 import pytest
 from clitools import without_compile_note
+
+import flightnav.app.replay as R
+from flightnav.app import consumers as C
 from flightnav.app import report as RP
+from flightnav.app.report import filterfigures as RF
+from flightnav.app.report import style as RS
 from flightnav.app.run import SEED_STREAMS, derive_seeds, fly_scenario
 from flightnav.app.scenario import load_scenario
 
@@ -43,7 +47,8 @@ def copy(flight, tmp_path):
 
 
 def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "flightnav.app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "flightnav.app.cli", *map(str, args)], capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout)
 
 
 def quick(**kw):
@@ -92,8 +97,8 @@ def test_summary_json_is_strict_and_a_quantity_without_samples_is_null(flight, t
     p = R.write_summary(res, tmp_path / "s.json")
     s = _strict(p.read_text())
     assert math.isfinite(s["sins"]["horizontal_position_error_m"]["rms"])
-    assert R._Stats().result() == {"rms": None, "max": None, "final": None}
-    assert R._combine([R._Stats(), R._Stats()]) == {"rms": None, "max": None, "final": None}
+    assert C.ErrorStat().result() == {"rms": None, "max": None, "final": None}
+    assert C.combine([C.ErrorStat(), C.ErrorStat()]) == {"rms": None, "max": None, "final": None}
     # a NaN that slipped through is refused, not written as bare NaN (the old file stays)
     res.summary["sins"]["velocity_error_m_s"]["max"] = float("nan")
     with pytest.raises(R.ReplayError, match=r"sins\.velocity_error_m_s\.max"):
@@ -124,7 +129,8 @@ def test_missing_seed_streams_are_derived_from_the_master_seed(flight, copy):
 def test_time_spacing_must_match_imu_rate(copy):
     p = copy(lambda f: f.attrs.__setitem__("imu_rate_hz", 100.0))  # 200 Hz rows labelled 100 Hz
     with pytest.raises(R.ReplayError, match=r"truth/time_s rows 0 and 1 are 0\.005 s apart, not 1/imu_rate_hz = 0\.01 s "
-                                            r"\(the rows' median spacing 0\.005 s is 200 Hz\); set the root attribute imu_rate_hz"):
+                                            r"\(the rows' median spacing 0\.005 s is 200 Hz\); "
+                                            r"set the root attribute imu_rate_hz"):
         R.replay(p, quick(), warn=None)
     p = copy(lambda f: f["truth/time_s"].__setitem__(slice(3000, None), f["truth/time_s"][3000:] + 0.5))  # a gap
     with pytest.raises(R.ReplayError, match=r"rows 2999 and 3000 are 0\.505 s apart"):
@@ -175,8 +181,8 @@ def test_outage_past_the_flights_end_warns_and_the_replay_runs(flight):
 def test_cli_outage_warning_is_one_line_on_stderr(flight):
     r = cli("replay", flight, "--quiet", "--filter", "none", "--outage", "30:40")
     assert r.returncode == 0, r.stderr
-    assert without_compile_note(r.stderr) == ("flightnav: warning: --outage 30:40 starts at or after the flight's end (20 s): it removes "
-                                "no fix; give a START below 20")
+    assert without_compile_note(r.stderr) == ("flightnav: warning: --outage 30:40 starts at or after the flight's end (20 s): "
+                                              "it removes no fix; give a START below 20")
 
 
 # -- reports moved in whole ---------------------------------------------------------------------------
@@ -192,7 +198,8 @@ def undrawn_figures(monkeypatch):
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         path.write_bytes(b"\x89PNG placeholder %d" % next(count))
         return path
-    monkeypatch.setattr(RP, "_save", save)
+    for module in (RS, RF):  # the figure modules' one way to write a PNG
+        monkeypatch.setattr(module, "save_figure", save)
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""app.report on synthetic data: valid PNGs of paper size, overlays with sigma bands, report.md."""
+"""flightnav.app.report on synthetic data: valid PNGs of paper size, overlays with sigma bands, report.md."""
 
 import math
 import os
@@ -9,11 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flightnav.app import report as R
+from flightnav.app.report import markdown as RM
 from flightnav.nav import attitude as att
 from flightnav.nav import earth
 from flightnav.nav import errorstate as ES
 from flightnav.nav import metrics as M
+from flightnav.nav.units import DEG_H, UG
 
 SCHULER_S = 2 * math.pi * math.sqrt(earth.A / 9.8)  # about 84 min
 
@@ -71,7 +74,8 @@ def test_time_and_angle_units():
 def test_standard_figures_and_report(tmp_path, five_hours):
     t, lat, err = five_hours
     paths = R.nav_error_figures(tmp_path, [("SINS", t, err)], lat_rad=lat, h_m=1000.0)
-    assert [p.name for p in paths] == ["fig4_position_error.png", "fig5_velocity_error.png", "height_error.png", "attitude_error.png"]
+    assert [p.name for p in paths] == [
+        "fig4_position_error.png", "fig5_velocity_error.png", "height_error.png", "attitude_error.png"]
     for p in paths:
         _check_png(p)
     summary = M.run_summary(err)
@@ -136,7 +140,7 @@ def test_bad_shapes_raise(tmp_path):
 
 
 def test_never_imports_pyplot():
-    code = "import sys, app.report; assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'"
+    code = "import sys, flightnav.app.report; assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'"
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=Path(__file__).resolve().parents[1])
 
@@ -185,8 +189,8 @@ def filtered(five_hours):
     sig[:, ES.DH] = 4.0
     sig[:, ES.VEL] = (0.05 + 0.2 * np.exp(-tf / 300.0))[:, None]
     sig[:, ES.ATT] = [2e-5, 2e-5, 4e-4]
-    sig[:, ES.GYRO] = 0.003 * R.DEG_PER_H
-    sig[:, ES.ACC] = 30 * R.MICRO_G
+    sig[:, ES.GYRO] = 0.003 * DEG_H
+    sig[:, ES.ACC] = 30 * UG
     spi = np.interp(t, tf, sp)
     pos_t = np.c_[lat, np.full(n, math.radians(-95.0)), np.full(n, 1000.0)]
     Rm, Rn = earth.radii(lat)
@@ -280,14 +284,14 @@ def test_series_sigma_at_own_times_checked(tmp_path):
 def test_plot_sensor_errors(tmp_path):
     t = np.arange(0.0, 3600.0, 2.0)
     k = t.size
-    true_g = np.tile([0.01, -0.008, 0.012], (k, 1)) * R.DEG_PER_H
-    true_a = np.tile([100.0, -80.0, 50.0], (k, 1)) * R.MICRO_G
+    true_g = np.tile([0.01, -0.008, 0.012], (k, 1)) * DEG_H
+    true_a = np.tile([100.0, -80.0, 50.0], (k, 1)) * UG
     conv = (1 - np.exp(-t / 600.0))[:, None]
     rng = np.random.default_rng(0)
-    est_g = true_g * conv + rng.normal(0, 1e-4 * R.DEG_PER_H, (k, 3))
-    est_a = true_a * conv + rng.normal(0, 1.0 * R.MICRO_G, (k, 3))
-    sg = np.full((k, 3), 0.002 * R.DEG_PER_H)
-    sa = np.full((k, 3), 20.0 * R.MICRO_G)
+    est_g = true_g * conv + rng.normal(0, 1e-4 * DEG_H, (k, 3))
+    est_a = true_a * conv + rng.normal(0, 1.0 * UG, (k, 3))
+    sg = np.full((k, 3), 0.002 * DEG_H)
+    sa = np.full((k, 3), 20.0 * UG)
     with R.capture_figures() as figs:
         paths = R.plot_sensor_errors(tmp_path, t, est_g, true_g, est_a, true_a, sg, sa)
     assert [p.name for p in paths] == ["gyro_errors.png", "accelerometer_errors.png"]
@@ -299,8 +303,8 @@ def test_plot_sensor_errors(tmp_path):
     np.testing.assert_allclose(true_line.get_ydata(), 0.01)  # plotted in deg/h
     # the band is estimate +- 3 sigma (about the estimate, not about zero)
     lo, hi = _band_extent(fa.axes[0])
-    assert hi == pytest.approx(np.max(est_a[:, 0] / R.MICRO_G) + 60.0, abs=1e-6)
-    assert lo == pytest.approx(np.min(est_a[:, 0] / R.MICRO_G) - 60.0, abs=1e-6)
+    assert hi == pytest.approx(np.max(est_a[:, 0] / UG) + 60.0, abs=1e-6)
+    assert lo == pytest.approx(np.min(est_a[:, 0] / UG) - 60.0, abs=1e-6)
     assert any("RMS(estimated − true)" in s and "µg" in s for s in _notes(fa))
     # no truth: estimate alone
     paths = R.plot_sensor_errors(tmp_path / "e", t, est_g, None, est_a, None, dpi=40)
@@ -371,7 +375,8 @@ def test_plot_monte_carlo(tmp_path):
     assert fig._suptitle.get_text() == "Monte Carlo consistency: N = 30 runs"
     # without a convergence time every epoch counts, and units may be given apart
     with R.capture_figures() as figs:
-        R.plot_monte_carlo(tmp_path, t, rms, sig, ["E", "N", "vE"], nees, (lo, hi), n_runs, dof, units=["m", "m", "m/s"], name="mc2", dpi=40)
+        R.plot_monte_carlo(tmp_path, t, rms, sig, ["E", "N", "vE"], nees, (lo, hi), n_runs, dof, units=["m", "m", "m/s"],
+                           name="mc2", dpi=40)
     frac_all = M.fraction_in_band(nees, (lo, hi))
     assert _notes(figs[0][1]) == [f"{100 * frac_all:.1f}% of epochs inside the 95% band"]
     with pytest.raises(ValueError):
@@ -425,9 +430,9 @@ def test_sensor_error_legend_is_outside_the_data(tmp_path):
     t = np.arange(0.0, 18000.0, 1.0)
     k = t.size
     rng = np.random.default_rng(6)
-    true_a = np.cumsum(rng.normal(0, 0.3, (k, 3)), axis=0) * R.MICRO_G  # wanders over the whole panel
-    est_a = true_a + rng.normal(0, 3, (k, 3)) * R.MICRO_G
-    sa = np.full((k, 3), 15.0 * R.MICRO_G)
+    true_a = np.cumsum(rng.normal(0, 0.3, (k, 3)), axis=0) * UG  # wanders over the whole panel
+    est_a = true_a + rng.normal(0, 3, (k, 3)) * UG
+    sa = np.full((k, 3), 15.0 * UG)
     with R.capture_figures() as figs:
         R.plot_sensor_errors(tmp_path, t, est_a / 1e3, true_a / 1e3, est_a, true_a, sa / 1e3, sa)
     for _, fig in figs:
@@ -466,7 +471,7 @@ def test_report_manifest_names_what_the_report_made(tmp_path):
 @pytest.mark.parametrize("exchange", [True, False], ids=["renameat2-exchange", "two-renames"])
 def test_staged_report_replaces_the_old_one_whole_or_not_at_all(tmp_path, monkeypatch, exchange):
     if not exchange:  # a system without renameat2(RENAME_EXCHANGE): the fallback
-        monkeypatch.setattr(R, "_exchange", lambda a, b: False)
+        monkeypatch.setattr(RM, "_exchange", lambda a, b: False)
     out = tmp_path / "rep"
     _write_one(out)
     (out / "innovations.png").write_bytes(b"\x89PNG old")  # a figure the old report made...

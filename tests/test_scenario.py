@@ -7,6 +7,7 @@ import pathlib
 
 import numpy as np
 import pytest
+
 from flightnav import assets, flightmodel
 from flightnav.app import scenario as sc
 from flightnav.app.scenario import (
@@ -371,14 +372,15 @@ def test_errors_name_the_file(tmp_path):
     (BASE + "[pilot]\nkind = 'stick'\n[pilot.stick]\ntime_s = [-1, 1]\n",
      "pilot.stick.time_s[0]: -1 out of range"),
     (BASE + "[pilot]\nkind = 'maneuvers'\n[[pilot.maneuvers]]\ntype = 'turn'\nheading_deg = 90\n"
-            "bank_deg = 80\n", "pilot.maneuvers[0].bank_deg: 80 out of range; allowed 1.0 to 75.0"),
+            "bank_deg = 80\n", "pilot.maneuvers[0].bank_deg: 80 out of range; allowed 1 to 75"),
     # wrong types
     (_with_initial(lat_deg='"29"'), "initial.lat_deg: must be a number (-89.5 to 89.5), got '29'"),
     (_with_initial(on_ground=1), "initial.on_ground: must be true or false, got 1"),
     (_with_initial(trim='"yes"'), "initial.trim: must be true or false, got 'yes'"),
     (_with_initial(alt_m="true"), "initial.alt_m: must be a number (0 to 20000), got True"),
     (BASE.replace("duration_s = 10.0", "duration_s = '10'"), "duration_s: must be a number"),
-    (BASE.replace("duration_s = 10.0", "duration_s = 1\nseed = 1.0"), "seed: must be an integer (0 to 9223372036854775807), got 1.0"),
+    (BASE.replace("duration_s = 10.0", "duration_s = 1\nseed = 1.0"),
+     "seed: must be an integer (0 to 9223372036854775807), got 1.0"),
     (BASE.replace("duration_s = 10.0", "duration_s = 1\nfreeze_fuel = 'no'"), "freeze_fuel: must be true or false"),
     (BASE.replace("duration_s = 10.0", "duration_s = 1\nname = 3"), "name: must be a string, got 3"),
     (BASE.replace("duration_s = 10.0", "duration_s = 1\nname = ''"), "name: must not be empty"),
@@ -422,8 +424,10 @@ def test_errors_name_the_file(tmp_path):
      "pilot.maneuvers: not allowed with pilot.kind = 'stick'; allowed only with pilot.kind = 'maneuvers'"),
     (BASE + "[pilot]\n[[pilot.maneuvers]]\ntype = 'hold'\nduration_s = 5\n",
      "pilot.maneuvers: not allowed with pilot.kind = 'none'"),
-    (BASE + "[pilot]\nkind = 'maneuvers'\n[pilot.stick]\ntime_s = [0]\n", "pilot.stick: not allowed with pilot.kind = 'maneuvers'"),
-    (BASE + "[pilot]\nkind = 'stick'\nrepeat = true\n[pilot.stick]\ntime_s = [0]\n", "pilot.repeat: not allowed with pilot.kind = 'stick'"),
+    (BASE + "[pilot]\nkind = 'maneuvers'\n[pilot.stick]\ntime_s = [0]\n",
+     "pilot.stick: not allowed with pilot.kind = 'maneuvers'"),
+    (BASE + "[pilot]\nkind = 'stick'\nrepeat = true\n[pilot.stick]\ntime_s = [0]\n",
+     "pilot.repeat: not allowed with pilot.kind = 'stick'"),
     (BASE + "[pilot]\nkind = 'maneuvers'\n", "pilot.maneuvers: required with pilot.kind = 'maneuvers'"),
     (BASE + "[pilot]\nkind = 'maneuvers'\nmaneuvers = []\n", "pilot.maneuvers: must be a non-empty array"),
     (BASE + "[pilot]\nkind = 'stick'\n", "pilot.stick: required table [pilot.stick] is missing"),
@@ -443,11 +447,12 @@ def test_errors_name_the_file(tmp_path):
     (_with_initial(heading_deg=None), "initial.heading_deg: required"),
     (_with_initial(alt_m=None), "initial.alt_m: required (a number, 0 to 20000)"),
     (_with_initial(airspeed_m_s=None), "initial.airspeed_m_s: required"),
-    (_with_initial(on_ground="true"), "initial.airspeed_m_s: 55.0 not allowed with initial.on_ground = true; allowed: 0 or absent"),
+    (_with_initial(on_ground="true"),
+     "initial.airspeed_m_s: 55.0 not allowed with initial.on_ground = true; allowed: 0 or absent"),
     (BASE.replace("duration_s = 10.0\n", ""), "duration_s: required (a number, > 0 to 86400)"),
     ("duration_s = 5\n", "initial: required table [initial] is missing"),
     # a key with a newline in it still gives one line
-    ('"a\\nb" = 1\n' + BASE, "a\\nb: unknown key"),
+    ('"a\\nb" = 1\n' + BASE, '"a\\nb": unknown key'),  # quoted, as TOML writes such a key
 ])
 def test_one_line_errors(text, expected):
     message = _error(text)

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flightnav.nav import attitude as att
 from flightnav.nav import earth
 from flightnav.nav import sensors as S
@@ -212,7 +213,7 @@ def test_imu_chunk_independent_and_deterministic():
             t1, v1, e1 = imu.apply(dth[i:i + size], dv[i:i + size])
             parts.append((t1, v1, e1.gyro, e1.acc))
         i += size
-    got = [np.concatenate(p) for p in zip(*parts)]
+    got = [np.concatenate(p) for p in zip(*parts, strict=True)]
     assert np.array_equal(got[0], a_th) and np.array_equal(got[1], a_dv)
     assert np.array_equal(got[2], a_err.gyro) and np.array_equal(got[3], a_err.acc)
     assert imu.n_samples == n and np.array_equal(imu.markov_state, ref.markov_state)

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flightnav.flightmodel.imu import invert_pairs
 from flightnav.nav import attitude as att
 from flightnav.nav import earth
@@ -393,7 +394,7 @@ def test_run_is_independent_of_how_the_record_is_split(algorithm):
     assert whole[0].shape[0] == n // 2
     for block in (1, 3, 200):
         got, state = run(block)
-        for a, b in zip(got, whole):
+        for a, b in zip(got, whole, strict=True):
             assert np.array_equal(a, b), block
         assert np.array_equal(state, state_whole), block
 

@@ -1,4 +1,4 @@
-"""The Rerun viewer module (app/viewer.py): what lands in the .rrd, decimation, bounded tracks, spawn errors.
+"""The Rerun viewer (app/viewer.py, app/viewerlayout.py): what lands in the .rrd, decimation, bounded tracks, spawn errors.
 
 The recordings are read back with ``rerun.chunk.RrdReader`` (rerun-sdk 0.41): a file holds a
 recording store and, separately, the blueprint store the viewer lays out from. The order of an
@@ -10,15 +10,19 @@ Costs (CPU per simulated second) are measured by ``bench/unit_costs.py``, not as
 from __future__ import annotations
 
 import math
+import sys
 from collections import defaultdict
 
 import numpy as np
 import pytest
-
-rr = pytest.importorskip("rerun")
-from flightnav.app import viewer as V
-from flightnav.nav import earth
+import rerun as rr
 from rerun.chunk import RrdReader
+
+from flightnav import assets
+from flightnav.app import viewer as V
+from flightnav.app import viewerlayout as VL
+from flightnav.app.demoflight import feed, synthetic_flight
+from flightnav.nav import earth
 
 DURATION = 120.0
 RATE = 200.0
@@ -66,9 +70,9 @@ def _chunks(e, column):
 def recorded(tmp_path_factory):
     """A synthetic 2-minute flight (circle at 29 deg N), fed in 1 s blocks, read back."""
     path = tmp_path_factory.mktemp("viewer") / "flight.rrd"
-    f = V.synthetic_flight(DURATION, RATE)
+    f = synthetic_flight(DURATION, RATE)
     v = V.Viewer(f["lat"][0], f["lon"][0], f["h"][0], rrd_path=path, recording_name="test flight")
-    V.feed(v, f)
+    feed(v, f)
     v.close()
     return f, v, _read(path)
 
@@ -168,7 +172,7 @@ def test_tracks_reconstruct(recorded):
             for rb in _chunks(e, "LineStrips3D:strips"):
                 t = rb.column("sim_time").cast("int64").to_numpy()
                 strips = rb.column("LineStrips3D:strips").to_pylist()
-                for ti, s in zip(t, strips):
+                for ti, s in zip(t, strips, strict=True):
                     if last is None or ti >= last[0]:
                         last = (ti, s)
             parts[p.rsplit("/", 1)[1]] = np.asarray(last[1][0]) if last[1] else np.zeros((0, 3))
@@ -191,13 +195,13 @@ def test_flushes_follow_simulated_time(recorded):
 
 def test_decimator_is_block_independent():
     t = np.cumsum(np.random.default_rng(1).uniform(0.001, 0.006, 40000))
-    whole = V._Decimator(50.0).select(t)
-    d = V._Decimator(50.0)
+    whole = VL.Decimator(50.0).select(t)
+    d = VL.Decimator(50.0)
     cuts = np.sort(np.random.default_rng(2).choice(len(t), 300, replace=False))
-    parts = [a + d.select(t[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)])]
+    parts = [a + d.select(t[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)], strict=True)]
     assert np.array_equal(whole, np.concatenate(parts))
     assert _hz_ok(t[whole]) and len(whole) >= 50 * (t[-1] - t[0]) / (1 + 0.006 * 50)
-    assert np.array_equal(V._Decimator(None).select(t[:10]), np.arange(10))
+    assert np.array_equal(VL.Decimator(None).select(t[:10]), np.arange(10))
 
 
 @pytest.mark.parametrize("line", [True, False])
@@ -209,7 +213,7 @@ def test_growing_set_bounded_and_complete(line):
         latest[path] = pts
         sent.append(len(pts))
 
-    g = V._Growing("x", lambda p: p, 32, line, 2)
+    g = VL.GrowingSet("x", lambda p: p, 32, line, 2)
     allpts = []
     for k in range(18000):  # one flush per simulated second, 2 points each
         pts = np.column_stack([np.arange(2 * k, 2 * k + 2), np.zeros(2)]).astype(float)
@@ -274,7 +278,7 @@ def test_spawn_failures_are_one_line(tmp_path, monkeypatch):
     rrd = tmp_path / "d.rrd"
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    if V.sys.platform.startswith("linux"):
+    if sys.platform.startswith("linux"):
         with pytest.raises(V.ViewerSpawnError) as e:
             V.Viewer(0.5, -1.6, 100.0, spawn=True, rrd_path=rrd)
         assert "no display" in str(e.value) and "\n" not in str(e.value)
@@ -284,10 +288,11 @@ def test_spawn_failures_are_one_line(tmp_path, monkeypatch):
     def boom(**kw):
         raise RuntimeError("Failed to find Rerun Viewer executable in PATH.\n\n    You can install ...\n")
 
-    monkeypatch.setattr(V.rr, "spawn", boom)
+    monkeypatch.setattr(rr, "spawn", boom)
     with pytest.raises(V.ViewerSpawnError) as e:
         V.Viewer(0.5, -1.6, 100.0, spawn=True, rrd_path=rrd)
-    assert str(e.value) == "cannot start the Rerun viewer: Failed to find Rerun Viewer executable in PATH."
+    assert str(e.value).startswith("cannot start the Rerun viewer: Failed to find Rerun Viewer executable in PATH.")
+    assert "\n" not in str(e.value)
     # The app then keeps recording to the file.
     with V.Viewer(0.5, -1.6, 100.0, rrd_path=rrd) as v:
         v.log_event(0.0, "viewer could not start")
@@ -300,7 +305,7 @@ def test_sigma3_from_filter():
     sigma[:, 7] = 2e-5  # dlon
     sigma[:, 8] = 3.0  # dh
     sigma[:, 0:3] = 1e-4
-    out = V.sigma3_from_filter(sigma, np.radians([29.0, 29.0]), np.array([0.0, 1000.0]))
+    out = VL.sigma3_from_filter(sigma, np.radians([29.0, 29.0]), np.array([0.0, 1000.0]))
     R_M, R_N = earth.radii(np.radians(29.0))
     assert out["d_enu_m"][0] == pytest.approx([3 * 2e-5 * R_N * math.cos(math.radians(29.0)), 3 * 1e-5 * R_M, 9.0])
     assert out["phi_rad"][1] == pytest.approx([3e-4] * 3)
@@ -311,7 +316,7 @@ def test_mesh_axes():
     import json
     import struct
 
-    data = V.assets.path("meshes", "aircraft.glb").read_bytes()
+    data = assets.path("meshes", "aircraft.glb").read_bytes()
     magic, version, length = struct.unpack_from("<III", data, 0)
     assert magic == 0x46546C67 and version == 2 and length == len(data)
     jlen, _ = struct.unpack_from("<II", data, 12)
@@ -324,11 +329,11 @@ def test_mesh_axes():
         view = gltf["bufferViews"][acc["bufferView"]]
         assert "indices" in prim  # rerun's loader needs indexed triangles
         xyz = np.frombuffer(binary, np.float32, acc["count"] * 3, view["byteOffset"]).reshape(-1, 3)
-        rfu = xyz @ V.GLTF_TO_RFU.T
+        rfu = xyz @ VL.GLTF_TO_RFU.T
         lo[name], hi[name] = rfu.min(axis=0), rfu.max(axis=0)
     span = max(hi.values(), key=lambda h: h[0])[0] - min(lo.values(), key=lambda v: v[0])[0]
     assert span == pytest.approx(11.2, abs=0.3)  # wing span along RFU x
     assert hi["red"][0] < -5.0 and lo["green"][0] > 5.0  # port (left) light red, starboard green
     assert hi["black"][1] > 3.5 and lo["blue"][1] < -4.0  # propeller at the nose (+y), fin at the tail
     assert hi["blue"][2] > 1.8  # fin on top (+z)
-    assert np.isclose(np.linalg.det(V.GLTF_TO_RFU), 1.0)
+    assert np.isclose(np.linalg.det(VL.GLTF_TO_RFU), 1.0)

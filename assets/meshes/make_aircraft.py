@@ -58,7 +58,7 @@ class Builder:
         """
         rings = [np.asarray(r, dtype=float) for r in rings]
         k = len(rings[0])
-        for r0, r1 in zip(rings[:-1], rings[1:]):
+        for r0, r1 in zip(rings[:-1], rings[1:], strict=True):
             start = len(self.tris[mat])
             for i in range(k):
                 j = (i + 1) % k

@@ -3,7 +3,7 @@
 :class:`Hud` draws one frame of a :class:`HudState` on any ``pygame.Surface``; it needs no
 display (``SDL_VIDEODRIVER=dummy`` works, and so does a surface that was never shown), so the
 same drawing makes the live window, the tests and the screenshot in ``docs/images/hud.png``.
-The app fills a :class:`HudState` every frame (SI units and radians, like ``nav``) and calls
+The app fills a :class:`HudState` (:mod:`app.live.hudstate`) every frame (SI units and radians, like ``nav``) and calls
 :meth:`Hud.draw`; the HUD converts to the units a pilot reads (knots, feet, feet per minute,
 degrees) and shows the SI value beside them.
 
@@ -43,27 +43,24 @@ frames, labels and fixed scales is drawn once per surface format and blitted; te
 rendered anti-aliased with pygame's default font and cached by string, size and colour
 (rotated ladder labels by whole degree too); the horizon is clipped to its area.
 
-``python -m flightnav.app.hud OUT.png [WxH]`` saves :func:`sample_state` drawn headless (how
-``docs/images/hud.png`` is made).
+``python bench/hud_image.py OUT.png [WxH]`` saves :func:`app.live.hudstate.sample_state` drawn
+headless (how ``docs/images/hud.png`` is made).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import pygame
 
-#: Unit conversions (exact).
-KT_PER_MPS = 3600.0 / 1852.0
-FT_PER_M = 1.0 / 0.3048
-FPM_PER_MPS = FT_PER_M * 60.0
+from flightnav.nav.units import FT, KT
+
+from .hudstate import DASH, HudState, format_error_m, format_sim_time, load_factor_over
+
+__all__ = ["BASE_SIZE", "BDII_COLOURS", "STANDARD_KEYS", "HINT_KEYS", "Hud"]
 
 #: The design size; another ``size`` scales the layout.
 BASE_SIZE = (1024, 640)
-
-#: Time-acceleration labels the loop uses.
-TIME_ACCELS = ("1x", "2x", "4x", "8x", "max")
 
 #: BDII states and their colours (badge background) in the status panel.
 BDII_COLOURS = {
@@ -83,8 +80,6 @@ STANDARD_KEYS = (
 
 #: The short key hints under the instruments.
 HINT_KEYS = (("P", "pause"), ("G", "BDII outage"), ("M", "mark"), ("R", "restart"), ("Esc", "quit"))
-
-DASH = "\u2014"  # shown for a value not available yet
 
 # Colours.
 BG = (16, 18, 22)
@@ -106,99 +101,6 @@ SINS_COLOUR = (255, 138, 58)
 SINS_BDII_COLOUR = (80, 200, 255)
 BLACK = (0, 0, 0)
 WHITE = (255, 255, 255)
-
-
-@dataclass
-class HudState:
-    """What the HUD shows in one frame. SI units and radians; the app fills it every frame.
-
-    sim_time_s : simulated time since the start of the flight, s.
-    rtf : real-time factor: simulated seconds per wall-clock second over the last moments.
-    time_accel : the time-acceleration setting, one of ``TIME_ACCELS`` ("1x" ... "max").
-    paused : the simulation is paused.
-    roll, pitch, heading : true attitude, rad (``nav``'s Euler angles: roll right wing down
-        positive, pitch nose up positive, heading clockwise from north).
-    airspeed : m/s (shown in knots, m/s beside).
-    altitude : m (shown in feet, m beside).
-    vertical_speed : m/s, up positive (shown in ft/min, m/s beside).
-    throttle : 0 to 1.
-    stick_roll, stick_pitch, rudder : -1 to 1, flightnav's signs (stick right, stick back,
-        right pedal positive; ``docs/scenarios.md``).
-    bdii : BDII receiver state: "tracking", "outage" or "off".
-    sins_error_m, sins_bdii_error_m : live horizontal position error of the pure SINS and
-        of SINS/BDII, m; None until available (shown as an em dash).
-    input_source : name of the input source ("keyboard", "joystick: ...", "script: ...").
-    warning : one line shown prominently (e.g. "joystick unplugged: controls centred"),
-        or None.
-    lost_time_s : simulated time given up after stalls (the loop's bounded catch-up), s.
-    marks : number of events marked (M).
-    help : extra (keys, action) lines for the key help, e.g. the control keys of the input
-        source; the keys of ``STANDARD_KEYS`` are listed first and not repeated.
-    show_help : draw the key-help overlay.
-    help_key : the key that shows the key help (named in the hint line), or "".
-    load_factor : normal load factor, g (1 in level flight; JSBSim's ``accelerations/Nz``),
-        or None (shown as an em dash).
-    load_limits : the aircraft's limit loads ``(min, max)``, g; a load factor outside them
-        is shown highlighted (amber). None: no highlight.
-    """
-
-    sim_time_s: float = 0.0
-    rtf: float = 1.0
-    time_accel: str = "1x"
-    paused: bool = False
-    roll: float = 0.0
-    pitch: float = 0.0
-    heading: float = 0.0
-    airspeed: float = 0.0
-    altitude: float = 0.0
-    vertical_speed: float = 0.0
-    throttle: float = 0.0
-    stick_roll: float = 0.0
-    stick_pitch: float = 0.0
-    rudder: float = 0.0
-    bdii: str = "off"
-    sins_error_m: float | None = None
-    sins_bdii_error_m: float | None = None
-    input_source: str = ""
-    warning: str | None = None
-    lost_time_s: float = 0.0
-    marks: int = 0
-    help: tuple[tuple[str, str], ...] | list[tuple[str, str]] = field(default_factory=tuple)
-    show_help: bool = False
-    help_key: str = ""
-    load_factor: float | None = None
-    load_limits: tuple[float, float] | None = None
-
-
-def load_factor_over(state: HudState) -> bool:
-    """The state's load factor is outside its limit loads (the HUD highlights it)."""
-    nz, lim = state.load_factor, state.load_limits
-    if nz is None or lim is None:
-        return False
-    try:
-        nz = float(nz)
-    except (TypeError, ValueError):
-        return False
-    return math.isfinite(nz) and not (lim[0] <= nz <= lim[1])
-
-
-def format_error_m(value: float | None) -> str:
-    """A horizontal error for the status panel: ``"12.3 m"``, ``"12,345 m"``, or an em dash for None."""
-    if value is None or not math.isfinite(value):
-        return DASH
-    if abs(value) < 1000.0:
-        return f"{value:.1f} m"
-    return f"{value:,.0f} m"
-
-
-def format_sim_time(t_s: float) -> str:
-    """``H:MM:SS.s``."""
-    t = max(0.0, float(t_s))
-    tenths = int(t * 10.0 + 1e-6)
-    h, rem = divmod(tenths, 36000)
-    m, rem = divmod(rem, 600)
-    s, d = divmod(rem, 10)
-    return f"{h}:{m:02d}:{s:02d}.{d}"
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -283,11 +185,11 @@ class Hud:
         bands, n, step = [], 8, 3.0
         for i in range(1, n + 1):
             f = i / n
-            sky = tuple(round(a + (b - a) * f) for a, b in zip(SKY, SKY_HIGH))
+            sky = tuple(round(a + (b - a) * f) for a, b in zip(SKY, SKY_HIGH, strict=True))
             bands.append((sky, -step * i, -step * (i + 1) if i < n else None))
         for i in range(n + 1):
             f = i / n
-            gnd = tuple(round(a + (b - a) * f) for a, b in zip(GROUND, GROUND_LOW))
+            gnd = tuple(round(a + (b - a) * f) for a, b in zip(GROUND, GROUND_LOW, strict=True))
             bands.append((gnd, step * i, step * (i + 1) if i < n else None))
         self._bands = tuple(bands)
         #: Radius of the circle the pitch ladder is drawn in, pixels.
@@ -649,10 +551,12 @@ class Hud:
         a = 9 * s  # arrow depth
         if point_right:
             x0, x1 = r.x + 2 * s, r.right - 2 * s
-            poly = [(x0, cy - h / 2), (x1, cy - h / 2), (x1, cy - a), (x1 + a, cy), (x1, cy + a), (x1, cy + h / 2), (x0, cy + h / 2)]
+            poly = [(x0, cy - h / 2), (x1, cy - h / 2), (x1, cy - a), (x1 + a, cy), (x1, cy + a), (x1, cy + h / 2),
+                    (x0, cy + h / 2)]
         else:
             x0, x1 = r.x + 2 * s, r.right - 2 * s
-            poly = [(x1, cy - h / 2), (x0, cy - h / 2), (x0, cy - a), (x0 - a, cy), (x0, cy + a), (x0, cy + h / 2), (x1, cy + h / 2)]
+            poly = [(x1, cy - h / 2), (x0, cy - h / 2), (x0, cy - a), (x0 - a, cy), (x0, cy + a), (x0, cy + h / 2),
+                    (x1, cy + h / 2)]
         pygame.draw.polygon(surf, BOX_BG, poly)
         pygame.draw.polygon(surf, WHITE, poly, 1)
         self._put(surf, text, size, WHITE, "center", ((x0 + x1) / 2, cy + 1))
@@ -661,7 +565,7 @@ class Hud:
         r = self.rects["speed"]
         sx = self._sx
         v_mps = _finite(st.airspeed)
-        kt = v_mps * KT_PER_MPS
+        kt = v_mps / KT
         ppk = r.h / 100.0  # +-50 kt visible
         surf.set_clip(r)
         surf.fill(TAPE_BG, r)
@@ -683,7 +587,7 @@ class Hud:
         r = self.rects["altitude"]
         sx = self._sx
         h_m = _finite(st.altitude)
-        ft = h_m * FT_PER_M
+        ft = h_m / FT
         ppf = r.h / 800.0  # +-400 ft visible
         surf.set_clip(r)
         surf.fill(TAPE_BG, r)
@@ -709,7 +613,7 @@ class Hud:
         v = self.rects["vsi"]
         sx, sy = self._sx, self._sy
         vs = _finite(st.vertical_speed)
-        fpm = vs * FPM_PER_MPS
+        fpm = vs / FT * 60.0
         y0, y = v.centery, self._vsi_y(fpm)
         bar = pygame.Rect(0, 0, round(5 * sx), max(1, round(abs(y - y0))))
         bar.x = v.x + round(2 * sx)
@@ -873,51 +777,3 @@ class Hud:
         panel = self._help_cache[1]
         adi = self.rects["adi"]
         surf.blit(panel, panel.get_rect(center=(adi.centerx, self.size[1] // 2)))
-
-
-def sample_state() -> HudState:
-    """A representative frame: a 25 deg right turn, climbing gently, BDII tracking, both errors shown."""
-    return HudState(
-        sim_time_s=1834.6,
-        rtf=1.0,
-        time_accel="1x",
-        roll=math.radians(25.0),
-        pitch=math.radians(4.0),
-        heading=math.radians(47.0),
-        airspeed=56.2,
-        altitude=1012.0,
-        vertical_speed=1.6,
-        throttle=0.72,
-        stick_roll=0.18,
-        stick_pitch=0.12,
-        rudder=0.05,
-        bdii="tracking",
-        sins_error_m=412.7,
-        sins_bdii_error_m=3.4,
-        input_source="keyboard",
-        marks=2,
-        help=(("Arrows / numpad", "stick"), ("Z / X", "rudder"), ("PgUp / PgDn", "throttle")),
-        help_key="H",
-        load_factor=1.10,
-        load_limits=(-1.9, 3.8),
-    )
-
-
-def main(argv=None) -> int:
-    """``python -m flightnav.app.hud OUT.png [WxH]``: save :func:`sample_state` drawn headless (the docs screenshot)."""
-    import os
-    import sys
-
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    args = sys.argv[1:] if argv is None else list(argv)
-    if not args or args[0] in ("-h", "--help"):
-        print(main.__doc__)
-        return 0 if args else 2
-    size = tuple(int(v) for v in args[1].lower().split("x")) if len(args) > 1 else BASE_SIZE
-    pygame.image.save(Hud(size).render(sample_state()), args[0])
-    print(args[0])
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,324 @@
+"""One navigation pipeline for replays and live flights: source -> sensor stage -> navigators -> consumers.
+
+``flightnav replay`` (:mod:`app.replay`) and ``flightnav fly`` (:mod:`app.live`) are two drivers
+of the same stages, so a replay of a saved flight reproduces its live navigation bit for bit:
+
+* a **source** yields :class:`Block` s: IMU increments with their end times, whether they are
+  error-free (a simulated flight's exact increments) or measured (a real log), the reference
+  (truth) rows of the span if there is one, and recorded aiding (BDII fixes, baro heights) if
+  any. :class:`app.sources.FlightFileSource` reads a flight file; the live loop hands blocks
+  as JSBSim flies;
+* the **sensor stage** (:class:`SensorStage`) turns an error-free block into what real sensors
+  would have measured: the IMU error model on the increments, the BDII receiver and the
+  barometric altimeter on the reference (:mod:`nav.sensors`, seeded per stream). A measured
+  block passes through with its recorded aiding. Either way the result is an :class:`Aiding`;
+* **navigators** (:class:`PureSinsNavigator`, :class:`SinsBdiiNavigator`) share one small
+  interface, ``step(block, aiding) -> NavStep``: the solutions at their SINS updates (and the
+  filter's epochs);
+* **consumers** (:mod:`app.consumers`: error statistics against the reference, the decimated
+  figure series, the filter epochs with NEES; the live app's records and Rerun feed) get
+  ``consume(block, aiding, steps)`` after the navigators, in order.
+
+Every model is block-independent (an unpaired last increment waits in the SINS, fixes beyond a
+block's last pair wait in the filter, the random streams do not depend on block lengths), so the
+pipeline fed one flight in blocks of any size gives the same solutions (tests/test_pipeline.py).
+
+Rows: increment ``j`` of a record (global index) ends at reference row ``j + 1``; SINS update
+``k`` (``pair``, counted from 1) ends at increment ``2 k - 1``, i.e. at reference row ``2 k``.
+A block's ``reference`` holds rows ``row0 .. row0 + n``: its row 0 is the state before the
+block's first increment (the previous block's last row, or the start of the record).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Iterable, Protocol
+
+import numpy as np
+
+from flightnav.nav import sensors as S
+from flightnav.nav.integration import FilterEpochs, PairSolutions, SinsBdii
+from flightnav.nav.sins import BARO_TAU_S, Sins
+
+from .navsetup import Hold, SensorSpecs, mask_fixes
+
+__all__ = [
+    "REFERENCE_KEYS",
+    "FILTER_VERTICAL",
+    "PipelineError",
+    "Block",
+    "Aiding",
+    "NavStep",
+    "SensorStage",
+    "Navigator",
+    "PureSinsNavigator",
+    "SinsBdiiNavigator",
+    "Consumer",
+    "Pipeline",
+    "initial_state",
+    "reference_rows",
+]
+
+#: The reference (truth) quantities of a block: time (s), geodetic position (rad, rad, m), ENU
+#: velocity (m/s), attitude (wxyz).
+REFERENCE_KEYS = ("time_s", "lat_rad", "lon_rad", "h_m", "v_n", "q_nb")
+#: Vertical channel of the SINS inside the SINS/BDII filter: free, damped by the BDII height
+#: through the filter, whose error model is exact for it (a baro loop inside the filter would
+#: need the altimeter's own error states; docs/filter.md).
+FILTER_VERTICAL = "free"
+
+_EMPTY = np.zeros(0)
+
+
+class PipelineError(Exception):
+    """A source or stage cannot go on; the message is one line naming the problem and the fix."""
+
+
+@dataclass
+class Block:
+    """A span of a record as a source hands it to the pipeline.
+
+    Attributes
+    ----------
+    row0 : int
+        Index (in the whole record) of the block's first increment.
+    t_s : (n,)
+        End time of each increment, s (per sample: a real log's sample times jitter).
+    dtheta_b, dv_b : (n, 3)
+        IMU angle (rad) and velocity (m/s) increments, body axes.
+    error_free : bool
+        True: the increments are a simulation's exact ones and the sensor stage adds the sensor
+        errors; False: they were measured (sensor errors included) and pass through.
+    reference : dict or None
+        Reference (truth) rows ``row0 .. row0 + n`` (:data:`REFERENCE_KEYS`; row 0 is the state
+        before the first increment); None for a record without one.
+    fixes : nav.sensors.GnssFixes or None
+        Recorded receiver fixes in the span (a measured record's aiding).
+    baro : nav.sensors.BaroSamples or None
+        Recorded barometric heights in the span.
+    """
+
+    row0: int
+    t_s: np.ndarray
+    dtheta_b: np.ndarray
+    dv_b: np.ndarray
+    error_free: bool = True
+    reference: dict | None = None
+    fixes: S.GnssFixes | None = None
+    baro: S.BaroSamples | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def reference_new(self) -> dict:
+        """The reference rows new in this block (row 0 too in the first block, which has no predecessor)."""
+        first = 0 if self.row0 == 0 else 1
+        return {k: v[first:] for k, v in self.reference.items()}
+
+
+@dataclass
+class Aiding:
+    """What the navigators get for a block: the (measured) increments and the aiding sensors.
+
+    ``imu_error`` is the true sensor error per increment (:class:`nav.sensors.ImuTrueErrors`)
+    when the sensor stage made it (None for measured increments); ``fixes`` and ``baro`` are
+    the receiver's fixes and the altimeter's heights of the span (None: no such sensor).
+    """
+
+    dtheta_b: np.ndarray
+    dv_b: np.ndarray
+    fixes: S.GnssFixes | None = None
+    baro: S.BaroSamples | None = None
+    imu_error: S.ImuTrueErrors | None = None
+
+
+@dataclass
+class NavStep:
+    """A navigator's output for one block: its solutions at the SINS updates completed in the
+    block (``pair`` counted from 1 over the record), the filter's epochs (None for a pure SINS)
+    and the wall time of the navigation call, s."""
+
+    solutions: PairSolutions
+    epochs: FilterEpochs | None = None
+    wall_s: float = 0.0
+
+
+def reference_rows(reference: dict, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(pos (m, 3), v_n (m, 3), q_nb (m, 4))`` of the reference at block-relative ``rows``."""
+    pos = np.column_stack([reference["lat_rad"][rows], reference["lon_rad"][rows], reference["h_m"][rows]])
+    return pos, reference["v_n"][rows], reference["q_nb"][rows]
+
+
+def initial_state(start: dict, init_spec: S.InitialErrorSpec | None, seed) -> S.PerturbedState:
+    """The navigators' initial state: the reference's first row (``start``: ``lat_rad, lon_rad,
+    h_m, v_n, q_nb``) with initial errors drawn from ``init_spec`` and ``seed`` (a simulated
+    flight), or as it is when ``init_spec`` is None (a real log's own initial state)."""
+    lat0, lon0, h0 = (float(start[k]) for k in ("lat_rad", "lon_rad", "h_m"))
+    v0, q0 = np.asarray(start["v_n"], float), np.asarray(start["q_nb"], float)
+    if init_spec is None:
+        init_spec, seed = S.load_initial_spec("none"), 0
+    return S.draw_initial_errors(init_spec, seed).apply(lat0, lon0, h0, v0, q0)
+
+
+class SensorStage:
+    """Sensor errors on error-free blocks: the IMU error model, the BDII receiver and the altimeter.
+
+    Parameters
+    ----------
+    specs : app.navsetup.SensorSpecs
+        ``gnss`` or ``baro`` None: no receiver or no altimeter.
+    seeds : dict
+        Stream seeds ``imu``, ``gnss``, ``baro`` (:func:`app.run.derive_seeds`).
+    ts : float
+        IMU sample interval, s.
+    outages : list of (start_s, end_s), optional
+        Planned BDII outages the receiver applies itself (``[start, end)``).
+
+    A measured block (``error_free`` False) passes through: its increments as they are, its
+    recorded fixes and heights as the aiding.
+    """
+
+    def __init__(self, specs: SensorSpecs, seeds: dict, ts: float, outages=None):
+        self.imu = S.ImuErrors(specs.imu, ts, seeds["imu"])
+        self.baro = S.BaroAltimeter(specs.baro, seeds["baro"]) if specs.baro is not None else None
+        self.gnss = S.GnssReceiver(specs.gnss, seeds["gnss"], outages=outages or None) if specs.gnss is not None else None
+
+    def apply(self, block: Block, mask_s=()) -> Aiding:
+        """The aiding of ``block``; fixes inside the intervals ``mask_s`` (``[start, end)``, s:
+        a live flight's outages toggled as it flies) are made outage epochs."""
+        if not block.error_free:
+            fx = block.fixes
+            if fx is not None and mask_s and len(fx):
+                fx = mask_fixes(fx, mask_s)
+            return Aiding(block.dtheta_b, block.dv_b, fx, block.baro, None)
+        if block.reference is None:
+            raise PipelineError(f"block at row {block.row0}: error-free increments without a reference; "
+                                "the sensor stage makes the aiding from the reference: give one, or mark the increments measured")
+        dth_m, dv_m, terr = self.imu.apply(block.dtheta_b, block.dv_b)
+        tr = block.reference_new()
+        baro = self.baro.process(tr["time_s"], tr["h_m"]) if self.baro is not None else None
+        fx = None
+        if self.gnss is not None:
+            fx = self.gnss.process(tr["time_s"], tr["lat_rad"], tr["lon_rad"], tr["h_m"], tr["v_n"])
+            if mask_s and len(fx):
+                fx = mask_fixes(fx, mask_s)
+        return Aiding(dth_m, dv_m, fx, baro, terr)
+
+
+class Navigator(Protocol):
+    """What the pipeline runs: ``name`` (the key of its output) and ``step``."""
+
+    name: str
+
+    def step(self, block: Block, aiding: Aiding) -> NavStep: ...
+
+
+class PureSinsNavigator:
+    """The pure SINS (:class:`nav.sins.Sins`), its vertical channel damped by the aiding.
+
+    ``vertical``: ``"baro"`` (the altimeter's heights, sampled and held onto the increments'
+    end times), ``"height-aid"`` (the reference's height and vertical velocity: a simulated
+    flight only) or ``"free"``.
+    """
+
+    name = "sins"
+
+    def __init__(self, init: S.PerturbedState, ts: float, *, attitude: str = "two-sample", vertical: str = "baro",
+                 baro_tau_s: float = BARO_TAU_S):
+        self.sins = Sins(init.lat, init.lon, init.h, init.v_n, init.q_nb, ts, algorithm=attitude,
+                         vertical=vertical, baro_tau_s=baro_tau_s)
+        self.vertical = vertical
+        self.hold = Hold(init.h)
+        self.pairs = 0
+
+    def describe(self) -> str:
+        return self.sins.describe()
+
+    def step(self, block: Block, aiding: Aiding) -> NavStep:
+        h_ref = vu_ref = None
+        if self.vertical == "height-aid":
+            if block.reference is None:
+                raise PipelineError(f"block at row {block.row0}: --vertical height-aid needs a reference height; "
+                                    "this record has none: choose --vertical baro or free")
+            h_ref, vu_ref = block.reference["h_m"][1:], block.reference["v_n"][1:, 2]
+        elif self.vertical == "baro":
+            b = aiding.baro
+            h_ref = self.hold.at(b.t, b.h, block.t_s) if b is not None else self.hold.at(_EMPTY, _EMPTY, block.t_s)
+        c0 = time.perf_counter()
+        pos, vel, quat = self.sins.run(aiding.dtheta_b, aiding.dv_b, h_ref, vu_ref)
+        wall = time.perf_counter() - c0
+        m = pos.shape[0]
+        pair = self.pairs + 1 + np.arange(m)
+        self.pairs += m
+        t = block.t_s[2 * pair - 1 - block.row0]
+        return NavStep(PairSolutions(t, pair, pos, vel, quat), None, wall)
+
+
+class SinsBdiiNavigator:
+    """The SINS/BDII Kalman filter (:class:`nav.integration.SinsBdii`) on the aiding's fixes.
+
+    ``keep_covariance``: keep each epoch's covariance (NEES needs it; the live flight does not).
+    """
+
+    name = "sins_bdii"
+
+    def __init__(self, init: S.PerturbedState, ts: float, imu_spec: S.ImuSpec, init_spec: S.InitialErrorSpec, *,
+                 attitude: str = "two-sample", baro_tau_s: float = BARO_TAU_S, sensor_model: str = "markov",
+                 feedback: bool = True, keep_covariance: bool = True):
+        self.kf = SinsBdii(init.lat, init.lon, init.h, init.v_n, init.q_nb, ts, imu_spec, init_spec, t0=0.0,
+                           sensor_model=sensor_model, feedback=feedback, vertical=FILTER_VERTICAL,
+                           baro_tau_s=baro_tau_s, algorithm=attitude, keep_covariance=keep_covariance)
+
+    @property
+    def n_updates(self) -> int:
+        return self.kf.n_updates
+
+    @property
+    def n_rejected(self) -> int:
+        return self.kf.n_rejected
+
+    def step(self, block: Block, aiding: Aiding) -> NavStep:
+        c0 = time.perf_counter()
+        out = self.kf.run(aiding.dtheta_b, aiding.dv_b, aiding.fixes)
+        return NavStep(out.pairs, out.epochs, time.perf_counter() - c0)
+
+
+class Consumer(Protocol):
+    """Gets every block after the navigators ran on it (statistics, figures, records, viewer feeds)."""
+
+    def consume(self, block: Block, aiding: Aiding, steps: dict[str, NavStep]) -> None: ...
+
+
+class Pipeline:
+    """The sensor stage, the navigators and the consumers, run on a source's blocks in order.
+
+    Parameters
+    ----------
+    stage : SensorStage
+    navigators : list
+        Run in order on each block (their outputs keyed by ``name``).
+    consumers : list
+        Called in order with ``(block, aiding, steps)`` after the navigators.
+    """
+
+    def __init__(self, stage: SensorStage, navigators: list, consumers: list):
+        self.stage = stage
+        self.navigators = list(navigators)
+        self.consumers = list(consumers)
+
+    def step(self, block: Block, mask_s=()) -> tuple[Aiding, dict[str, NavStep]]:
+        """One block through every stage; returns the aiding and the navigators' outputs."""
+        aiding = self.stage.apply(block, mask_s)
+        steps = {nav.name: nav.step(block, aiding) for nav in self.navigators}
+        for c in self.consumers:
+            c.consume(block, aiding, steps)
+        return aiding, steps
+
+    def run(self, blocks: Iterable[Block], progress=None) -> None:
+        """Every block of a source; ``progress(block)`` after each."""
+        for block in blocks:
+            self.step(block)
+            if progress is not None:
+                progress(block)
