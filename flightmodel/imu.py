@@ -9,7 +9,7 @@ Truth (:func:`truth_from_raw`)
 
     ``f_b`` is made consistent with the navigation's gravity model: JSBSim's world has J2
     gravitation plus the centrifugal term, the SINS uses WGS-84 normal gravity, and the two
-    differ by up to ~6e-5 m/s^2 (../shared/NOTES.md). The sensed force of the same trajectory
+    differ by up to ~6e-5 m/s^2 (docs/paper.md). The sensed force of the same trajectory
     in a normal-gravity world is ``f_b = f_b_JSBSim + C_bn (g_JSBSim_n - g_normal_n)``.
 
 Increments (:class:`ImuSynthesizer`)

@@ -36,7 +36,7 @@ mechanization of :mod:`nav.sins` with ``omega_in = omega_ie + omega_en``::
 derivatives and keeps a fitted gravity gradient: with them gone the attitude/position and
 position/position blocks are off by 2e-3 and 6e-3, which the finite-difference test of
 ``tests/test_errorstate.py`` resolves; it measures at most 5e-6 for this F). The printed
-equations of the paper (PAPER.md) have typesetting errors; this F is proven against finite
+equations of the paper (docs/paper.md) have typesetting errors; this F is proven against finite
 differences of the compiled mechanization instead (``tests/test_errorstate.py``,
 docs/filter.md).
 
