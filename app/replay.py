@@ -318,7 +318,12 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
                  + " (name them with " + ", ".join("--" + k.replace("_", "-") for k in defaulted) + ")")
         if choice["imu"] == "off":
             raise ReplayError("--imu off: the navigation needs an IMU; name a preset (e.g. paper, ideal) or a TOML file")
-        _, gnss_spec, baro_spec, _ = _load_specs(choice)  # validate once, here
+        _, gnss_spec, baro_spec, init_spec = _load_specs(choice)  # validate once, here
+        if settings.runs > 1 and not (np.any(init_spec.euler_sigma_rad) or np.any(init_spec.vel_sigma_m_s)
+                                      or np.any(init_spec.pos_sigma_m)):
+            note(f"--runs {settings.runs} with the fixed initial errors '{choice['initial_errors']}': every run starts "
+                 "with the same errors, so the Monte Carlo NEES does not test the filter's initial covariance; "
+                 "for a consistency check give random ones (e.g. --initial-errors default)")
         if settings.vertical == "baro" and baro_spec is None:
             raise ReplayError("--baro off with --vertical baro: the baro loop needs an altimeter; "
                               "name a baro preset, or choose --vertical height-aid or free")

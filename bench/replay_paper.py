@@ -80,7 +80,9 @@ def main() -> None:
         ideal = R.replay(flight, R.ReplaySettings(imu="ideal", baro="ideal", initial_errors="none", filter="none",
                                                    vertical="height-aid"))
         t = time.perf_counter()
-        mc = R.replay(mc_flight, R.ReplaySettings(runs=args.runs, workers=args.workers))
+        # a consistency check draws every random input, the initial errors too: the paper
+        # scenario's own initial errors are fixed, so the Monte Carlo takes the random default ones
+        mc = R.replay(mc_flight, R.ReplaySettings(runs=args.runs, workers=args.workers, initial_errors="default"))
         mc_wall = time.perf_counter() - t
         n = mc.summary["sins_bdii"]["nees"]
         out = {

@@ -178,6 +178,20 @@ def test_outage_past_the_flights_end_warns_and_the_replay_runs(flight):
     assert res.summary["settings"]["outages_s"] == [[5.0, 8.0], [15.0, 30.0], [25.0, 40.0]]
 
 
+def test_a_monte_carlo_with_fixed_initial_errors_says_it_does_not_sample_them(flight):
+    """A consistency check must draw the initial errors too: the fixed 'paper' preset gives every run
+    the same ones (measured on the paper's first 30 min: 84% of epochs in the NEES band against 99%
+    with the random 'default' preset), so a Monte Carlo with it says so; a random preset does not."""
+    said = []
+    R.replay(flight, R.ReplaySettings(filter="none", runs=2, workers=1, initial_errors="paper"), warn=said.append)
+    assert len(said) == 1 and said[0].startswith("--runs 2 with the fixed initial errors 'paper'"), said
+    assert "--initial-errors default" in said[0]
+    said.clear()
+    R.replay(flight, R.ReplaySettings(filter="none", runs=2, workers=1, initial_errors="default"), warn=said.append)
+    R.replay(flight, R.ReplaySettings(filter="none", initial_errors="paper"), warn=said.append)  # one run: no Monte Carlo
+    assert said == []
+
+
 def test_cli_outage_warning_is_one_line_on_stderr(flight):
     r = cli("replay", flight, "--quiet", "--filter", "none", "--outage", "30:40")
     assert r.returncode == 0, r.stderr
