@@ -144,6 +144,19 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed (0 to 2**63 - 1)")
     fl.add_argument("--controls", type=Path, metavar="FILE", help="user controls file over assets/controls.toml (docs/controls.md)")
 
+    ex = sub.add_parser("export", help="write a flight in a peer tool's format (kf-gins, csv) with flightnav's sensor errors")
+    ex.add_argument("format", metavar="FORMAT", help="kf-gins (KF-GINS text files and kf-gins.yaml) or csv (one file per group)")
+    ex.add_argument("flight", type=Path, help="a flight file written by 'flightnav run' or 'flightnav fly'")
+    ex.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
+                    help="directory to write (new or empty unless --force)")
+    ex.add_argument("--imu", metavar="PRESET|FILE", help="IMU error model (default: the flight scenario's [sensors] imu)")
+    ex.add_argument("--gnss", metavar="PRESET|FILE", help="BDII receiver model (default: the scenario's)")
+    ex.add_argument("--seed", type=_seed, metavar="N",
+                    help="draw new sensor errors from this master seed (default: the flight's own seeds)")
+    ex.add_argument("--gnss-velocity", action="store_true",
+                    help="kf-gins: write the 13-column gnss.txt with velocity N E D and its sigmas")
+    ex.add_argument("--force", action="store_true", help="replace DIR if it is not empty")
+
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
 
@@ -338,6 +351,25 @@ def _cmd_fly(args) -> int:
         raise UserError(str(e)) from None
 
 
+def _cmd_export(args) -> int:
+    import shlex
+
+    from .interop import EXPORTERS, ExportError, export
+
+    if args.format not in EXPORTERS:
+        raise UserError(f"export format {args.format!r}: allowed: {', '.join(EXPORTERS)}")
+    if args.output.exists() and not args.output.is_dir():
+        raise UserError(f"-o {args.output}: exists and is not a directory; name a directory")
+    _check_writable("-o", args.output, args.output.parent)
+    try:
+        files = export(args.format, args.flight, args.output, imu=args.imu, gnss=args.gnss, seed=args.seed, force=args.force,
+                       gnss_velocity=args.gnss_velocity, command="flightnav " + " ".join(shlex.quote(a) for a in args.argv))
+    except ExportError as e:
+        raise UserError(str(e)) from None
+    print(f"flightnav: exported {args.flight} as {args.format} into {args.output}: {', '.join(f.name for f in files)}")
+    return 0
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import list_scenarios, load_scenario
 
@@ -366,9 +398,10 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
-    handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios, "fly": _cmd_fly}[args.command]
+    handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios,
+               "fly": _cmd_fly, "export": _cmd_export}[args.command]
     try:
-        if args.command in ("run", "replay", "fly"):  # a line on stderr if numba compiles (app.compilenote)
+        if args.command in ("run", "replay", "fly", "export"):  # a line on stderr if numba compiles (app.compilenote)
             from .compilenote import first_compile_note
 
             with first_compile_note(args.command):

@@ -180,7 +180,7 @@ class ReplayResult:
         return self.runs[0].fig_sins_bdii
 
 
-def _run_seeds(flight, master: int | None, runs: int) -> tuple[list[tuple[object, dict]], list[str]]:
+def run_seeds(flight, master: int | None, runs: int = 1) -> tuple[list[tuple[object, dict]], list[str]]:
     """(label, stream seeds) per run: run 0 the flight's own (or ``master``), run i ``base + i``.
 
     Streams missing from the flight's ``/seeds`` are derived from its master seed (the root
@@ -330,7 +330,7 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
         if settings.filter == "sins-bdii" and gnss_spec is None:
             raise ReplayError("--gnss off with --filter sins-bdii: the filter needs the receiver; "
                               "name a gnss preset or use --filter none")
-        seeds, derived = _run_seeds(flight, settings.seed, settings.runs)
+        seeds, derived = run_seeds(flight, settings.seed, settings.runs)
         n_truth = flight.shape("truth/time_s")[0]
         t_last = float(flight.read("truth/time_s", n_truth - 1, n_truth)[0]) if n_truth else 0.0
         for a, b in settings.outages:  # the user's --outage (events cannot lie past the end)
@@ -659,4 +659,4 @@ def format_line(result: ReplayResult) -> str:
 
 
 __all__ = ["ReplaySettings", "ReplayResult", "ReplayError", "replay", "write_summary", "write_report", "check_report_dir",
-           "format_line"]
+           "format_line", "run_seeds", "outages_from_events"]

@@ -16,7 +16,7 @@ from flightnav.nav import sensors as S
 
 from ..loop import Block
 from ..navsetup import scenario_sensors
-from ..replay import outages_from_events
+from ..replay import outages_from_events, run_seeds
 from .navigation import TRUTH_KEYS, LiveNav, NavBlock, Sel
 
 __all__ = ["VIEW_BATCH_S", "ViewerFeed", "ViewerEvents", "view_flight"]
@@ -246,7 +246,7 @@ def view_flight(flight_path, *, rrd=None, spawn: bool = False, outages=None, blo
 
     with open_flight(flight_path) as fl:
         choice = scenario_sensors(fl)
-        seeds = {k: int(v) for k, v in fl.seeds.items()}
+        (_, seeds), = run_seeds(fl, None, 1)[0]  # the flight's own (missing streams derived, as a replay does)
         imu_hz = float(fl.attrs["imu_rate_hz"])
         sim_hz = float(fl.attrs["sim_rate_hz"])
         events = sorted(fl.events, key=lambda e: e[0])
