@@ -188,6 +188,10 @@ def test_kfgins_yaml_has_the_imu_specs_noise_and_the_initial_state(level_flight,
     assert cfg["antlever"] == [0.0, 0.0, 0.0]
     init = S.load_initial_spec("default")
     np.testing.assert_allclose(cfg["initposstd"], np.abs(enu_to_ned(init.pos_sigma_m)), rtol=1e-11)
+    # the sigmas flightnav's filter starts from: root mean square of fixed and random parts, never below
+    # the P0 floor (1e-4 m/s), so never zero, which KF-GINS could not start from
+    np.testing.assert_allclose(cfg["initvelstd"], np.maximum(np.abs(enu_to_ned(init.vel_sigma_m_s)), 1e-4), rtol=1e-11)
+    assert min(cfg["initposstd"] + cfg["initvelstd"] + cfg["initattstd"]) > 0
     # the initial state: the truth at the first IMU row, within the drawn initial errors
     assert cfg["initpos"][0] == pytest.approx(np.degrees(f["lat_rad"][1]), abs=10 * 3 / 111e3)
     np.testing.assert_allclose(cfg["initvel"], enu_to_ned(f["v_n"][1]), atol=1.0)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightnav.nav.errorstate import sensor_state_model
+from flightnav.nav.errorstate import P0_FLOOR, sensor_state_model
 from flightnav.nav.sensors import draw_initial_errors
 from flightnav.nav.units import DEG, DEG_H, DEG_SQRT_H
 
@@ -126,7 +126,13 @@ def write(run: SensorRun, out: Path, *, gnss_velocity: bool = False) -> list[str
     lat0, lon0, h0 = (float(start[k]) for k in ("lat_rad", "lon_rad", "h_m"))
     st = draw_initial_errors(init, run.seeds["initial_errors"]).apply(lat0, lon0, h0, np.asarray(start["v_n"]),
                                                                       np.asarray(start["q_nb"]))
-    att_std_deg = np.array([init.roll_sigma_rad, init.pitch_sigma_rad, init.heading_sigma_rad]) / DEG
+    # the initial sigmas flightnav's own filter starts from (nav.errorstate.P0): root mean square of the
+    # fixed and random parts, never below P0_FLOOR (a fixed preset has no random part, and KF-GINS must
+    # not start from a zero covariance)
+    fl = P0_FLOOR
+    att_std_deg = np.maximum(np.hypot(init.euler_rad, init.euler_sigma_rad), fl["att_rad"]) / DEG
+    pos_std_m = np.maximum(np.hypot(init.pos_n_m, init.pos_sigma_m), fl["pos_m"])
+    vel_std_m_s = np.maximum(np.hypot(init.vel_n_m_s, init.vel_sigma_m_s), fl["vel_m_s"])
     cfg = {
         "imupath": "imu.txt", "gnsspath": "gnss.txt", "outputpath": ".",
         "imudatalen": 7, "imudatarate": int(round(1.0 / run.ts)),
@@ -135,8 +141,8 @@ def write(run: SensorRun, out: Path, *, gnss_velocity: bool = False) -> list[str
         "initvel": enu_to_ned(st.v_n),
         "initatt": ned_euler_rad(st.q_nb) / DEG,
         "initgyrbias": np.zeros(3), "initaccbias": np.zeros(3), "initgyrscale": np.zeros(3), "initaccscale": np.zeros(3),
-        "initposstd": np.abs(enu_to_ned(init.pos_sigma_m)),
-        "initvelstd": np.abs(enu_to_ned(init.vel_sigma_m_s)),
+        "initposstd": np.abs(enu_to_ned(pos_std_m)),
+        "initvelstd": np.abs(enu_to_ned(vel_std_m_s)),
         "initattstd": att_std_deg,
         "imunoise": noise,
         "antlever": np.zeros(3),
@@ -157,7 +163,9 @@ def write(run: SensorRun, out: Path, *, gnss_velocity: bool = False) -> list[str
         "in [0, 360)), one row per truth sample.",
         "- `kf-gins.yaml`: run `KF-GINS kf-gins.yaml` from this directory (results are written here). The initial "
         "state is the truth at the first IMU row with the flight's initial errors drawn as a replay draws them "
-        f"(preset {run.choice['initial_errors']}), its sigmas are that preset's; the antenna lever arm is zero; the "
+        f"(preset {run.choice['initial_errors']}), its sigmas those flightnav's filter starts from "
+        "(root mean square of the preset's fixed and random parts, at least 1e-7 rad, 1e-4 m/s, 1e-3 m); "
+        "the antenna lever arm is zero; the "
         "IMU noise is the IMU spec's, per FRD axis: arw deg/sqrt(h), vrw m/s/sqrt(h), gbstd deg/h and abstd mGal "
         "(the total bias sigma, sqrt(bias^2 + bias_sigma^2 + markov_sigma^2), as flightnav's filter models it), "
         f"gsstd and asstd ppm; {why}. KF-GINS has one correlation time for every bias state; the gyro's is chosen "
