@@ -144,8 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed (0 to 2**63 - 1)")
     fl.add_argument("--controls", type=Path, metavar="FILE", help="user controls file over assets/controls.toml (docs/controls.md)")
 
-    ex = sub.add_parser("export", help="write a flight in a peer tool's format (kf-gins, csv) with flightnav's sensor errors")
-    ex.add_argument("format", metavar="FORMAT", help="kf-gins (KF-GINS text files and kf-gins.yaml) or csv (one file per group)")
+    ex = sub.add_parser("export", help="write a flight in a peer tool's format (kf-gins, psins, csv, kml, gpx) "
+                        "with flightnav's sensor errors")
+    ex.add_argument("format", metavar="FORMAT", help="kf-gins (KF-GINS text files and kf-gins.yaml), psins (a PSINS .mat), "
+                    "csv (one file per group), kml or gpx (the true, SINS and SINS/BDII tracks)")
     ex.add_argument("flight", type=Path, help="a flight file written by 'flightnav run' or 'flightnav fly'")
     ex.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
                     help="directory to write (new or empty unless --force)")

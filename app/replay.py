@@ -412,18 +412,24 @@ def run_one(flight_path, settings: ReplaySettings, choice: dict, seed: tuple, pr
         raise ReplayError(str(exc)) from None
 
 
+def make_navigators(settings: ReplaySettings, specs, init, ts: float, *, keep_covariance: bool = True) -> list:
+    """The navigators a replay runs: the pure SINS, and the SINS/BDII filter unless ``filter="none"``."""
+    navigators = [P.PureSinsNavigator(init, ts, attitude=settings.attitude, vertical=settings.vertical,
+                                      baro_tau_s=settings.baro_tau_s)]
+    if settings.filter == "sins-bdii":
+        navigators.append(P.SinsBdiiNavigator(init, ts, specs.imu, specs.initial, attitude=settings.attitude,
+                                              baro_tau_s=settings.baro_tau_s, sensor_model=settings.sensor_model,
+                                              feedback=settings.feedback, keep_covariance=keep_covariance))
+    return navigators
+
+
 def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) -> RunResult:
     """One run as a driver of the pipeline: flight file -> sensor stage -> SINS (and SINS/BDII) -> consumers."""
     label, seeds = seed
     specs = _load_specs(choice)
     source = FlightFileSource(flight, BLOCK_ROWS)
     init = P.initial_state(source.start, specs.initial, seeds["initial_errors"])
-    navigators = [P.PureSinsNavigator(init, source.ts, attitude=settings.attitude, vertical=settings.vertical,
-                                      baro_tau_s=settings.baro_tau_s)]
-    if settings.filter == "sins-bdii":
-        navigators.append(P.SinsBdiiNavigator(init, source.ts, specs.imu, specs.initial, attitude=settings.attitude,
-                                              baro_tau_s=settings.baro_tau_s, sensor_model=settings.sensor_model,
-                                              feedback=settings.feedback, keep_covariance=True))
+    navigators = make_navigators(settings, specs, init, source.ts)
     # the altimeter only feeds the baro loop of the pure SINS
     stage = P.SensorStage(specs if settings.vertical == "baro" else specs._replace(baro=None), seeds, source.ts,
                           outages=settings.outages)
@@ -659,4 +665,4 @@ def format_line(result: ReplayResult) -> str:
 
 
 __all__ = ["ReplaySettings", "ReplayResult", "ReplayError", "replay", "write_summary", "write_report", "check_report_dir",
-           "format_line", "run_seeds", "outages_from_events"]
+           "format_line", "run_seeds", "outages_from_events", "make_navigators"]

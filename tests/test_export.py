@@ -266,3 +266,184 @@ def test_cli_export_refuses_a_non_empty_dir_and_a_bad_format(level_flight, tmp_p
     assert main(["export", "kf-gins", str(level_flight), "-o", str(out), "--force"]) == 0
     assert "exported" in capsys.readouterr().out
     assert not (out / "mine.txt").exists() and (out / "kf-gins.yaml").is_file()
+
+
+# --- psins, kml, gpx -------------------------------------------------------------------------------------------------
+
+def _psins_a2mat(att):
+    """PSINS's ``a2mat`` (base/base0/a2mat.m): ``Cnb`` of ``att = [pitch, roll, yaw]``, written from its formula."""
+    si, sj, sk = np.sin(att)
+    ci, cj, ck = np.cos(att)
+    return np.array([[cj * ck - si * sj * sk, -ci * sk, sj * ck + si * cj * sk],
+                     [cj * sk + si * sj * ck, ci * ck, sj * sk - si * cj * ck],
+                     [-ci * sj, si, ci * cj]])
+
+
+def _psins_att_of_truth(f, rows):
+    """PSINS's [pitch, roll, yaw] from flightnav's Euler angles: yaw = -heading in (-pi, pi]."""
+    e = f["euler_rad"][rows]
+    yaw = -np.angle(np.exp(1j * e[..., 2]))
+    return np.stack([e[..., 1], e[..., 0], yaw], axis=-1)
+
+
+def test_psins_attitude_is_psins_a2mat_of_flightnavs_dcm():
+    from flightnav.app.interop.psins import psins_att_rad
+
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    att = psins_att_rad(q)
+    assert np.all(np.abs(att[:, 0]) <= np.pi / 2) and np.all(np.abs(att[:, 1:]) <= np.pi)
+    for a, C in zip(att, q_to_dcm(q), strict=True):
+        np.testing.assert_allclose(_psins_a2mat(a), C, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def psins_mat(level_flight, tmp_path_factory):
+    import scipy.io
+
+    out = tmp_path_factory.mktemp("ps") / "ps"
+    files = export("psins", level_flight, out)
+    assert [p.name for p in files] == ["README.md", "flightnav.mat"]
+    return scipy.io.loadmat(out / "flightnav.mat"), (out / "README.md").read_text()
+
+
+def test_psins_mat_holds_the_corrupted_increments_the_truth_and_the_fixes(level_flight, psins_mat):
+    m, readme = psins_mat
+    f = _flight_arrays(level_flight)
+    n = len(f["dtheta_b"])
+    dth, dv, _ = S.ImuErrors(S.load_imu_spec("paper"), f["ts"], f["seeds"]["imu"]).apply(f["dtheta_b"], f["dv_b"])
+    assert m["imu"].shape == (n, 7)
+    np.testing.assert_array_equal(m["imu"][:, 0:3], dth)  # PSINS's body is Right-Front-Up: no permutation
+    np.testing.assert_array_equal(m["imu"][:, 3:6], dv)
+    np.testing.assert_array_equal(m["imu"][:, 6], f["time_s"][1:])
+    assert m["avp0"].shape == (9, 1) and m["avp"].shape == (n, 10)
+    avp0 = m["avp0"][:, 0]
+    np.testing.assert_allclose(avp0[0:3], _psins_att_of_truth(f, 0), atol=1e-12)
+    np.testing.assert_array_equal(avp0[3:6], f["v_n"][0])
+    np.testing.assert_array_equal(avp0[6:9], [f["lat_rad"][0], f["lon_rad"][0], f["h_m"][0]])
+    np.testing.assert_allclose(m["avp"][:, 0:3], _psins_att_of_truth(f, slice(1, None)), atol=1e-12)
+    np.testing.assert_array_equal(m["avp"][:, 3:6], f["v_n"][1:])
+    np.testing.assert_array_equal(m["avp"][:, 6:9], np.column_stack([f["lat_rad"], f["lon_rad"], f["h_m"]])[1:])
+    np.testing.assert_array_equal(m["avp"][:, 9], f["time_s"][1:])
+    fx = S.GnssReceiver(S.load_gnss_spec("paper"), f["seeds"]["gnss"]).process(
+        f["time_s"], f["lat_rad"], f["lon_rad"], f["h_m"], f["v_n"]).valid_only()
+    assert m["gps"].shape == (len(fx), 7) and len(fx) > 10
+    np.testing.assert_array_equal(m["gps"], np.column_stack([fx.v_n, fx.lat, fx.lon, fx.h, fx.t]))
+    np.testing.assert_array_equal(m["gps_std"], np.column_stack([fx.sigma_vel_n, fx.sigma_pos_n]))
+    assert m["ts"].item() == f["ts"]
+    assert "## PSINS file" in readme and "[pitch; roll; yaw]" in readme and "1-2e-5 m/s^2" in readme
+
+
+def test_psins_avp0_ins_is_the_replays_initial_state_and_ideal_is_the_flights_increments(level_flight, tmp_path):
+    import scipy.io
+
+    from flightnav.app.pipeline import initial_state
+
+    export("psins", level_flight, tmp_path / "i", imu="ideal")
+    m = scipy.io.loadmat(tmp_path / "i" / "flightnav.mat")
+    f = _flight_arrays(level_flight)
+    np.testing.assert_array_equal(m["imu"][:, 0:3], f["dtheta_b"])
+    np.testing.assert_array_equal(m["imu"][:, 3:6], f["dv_b"])
+    start = {k: f[k][0] for k in ("lat_rad", "lon_rad", "h_m", "v_n", "q_nb")}
+    st = initial_state(start, S.load_initial_spec("default"), f["seeds"]["initial_errors"])
+    a = m["avp0_ins"][:, 0]
+    np.testing.assert_array_equal(a[3:9], [*st.v_n, st.lat, st.lon, st.h])
+    np.testing.assert_allclose(_psins_a2mat(a[0:3]), q_to_dcm(st.q_nb), atol=1e-12)
+    assert not np.allclose(a, m["avp0"][:, 0], rtol=0, atol=1e-9)  # the initial errors are there
+
+
+def _track_rows(f):
+    """Truth rows of the track points: the SINS updates whose number is a multiple of 1 s / (2 ts)."""
+    dec = int(round(1.0 / (2 * f["ts"])))
+    pairs = np.arange(1, len(f["dtheta_b"]) // 2 + 1)
+    return 2 * pairs[pairs % dec == 0]
+
+
+@pytest.fixture(scope="module")
+def track_dirs(level_flight, tmp_path_factory):
+    base = tmp_path_factory.mktemp("tr")
+    for fmt in ("kml", "gpx"):
+        export(fmt, level_flight, base / fmt)
+    return base
+
+
+def test_kml_has_three_tracks_and_the_true_one_is_the_truth(level_flight, track_dirs):
+    import xml.etree.ElementTree as ET
+
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    root = ET.parse(track_dirs / "kml" / "tracks.kml").getroot()
+    assert root.tag == "{http://www.opengis.net/kml/2.2}kml"
+    marks = root.findall("k:Document/k:Placemark", ns)
+    assert [pm.findtext("k:name", namespaces=ns) for pm in marks] == ["truth", "pure SINS", "SINS/BDII"]
+    f = _flight_arrays(level_flight)
+    rows = _track_rows(f)
+    tracks = []
+    for pm in marks:
+        text = pm.findtext("k:LineString/k:coordinates", namespaces=ns)
+        tracks.append(np.array([[float(x) for x in p.split(",")] for p in text.split()]))
+        assert tracks[-1].shape == (len(rows), 3)
+    np.testing.assert_allclose(tracks[0][:, 0], np.degrees(f["lon_rad"][rows]), rtol=0, atol=5.1e-10)
+    np.testing.assert_allclose(tracks[0][:, 1], np.degrees(f["lat_rad"][rows]), rtol=0, atol=5.1e-10)
+    np.testing.assert_allclose(tracks[0][:, 2], f["h_m"][rows], rtol=0, atol=5.1e-4)
+    for est in tracks[1:]:  # the navigators' tracks: near the truth, not equal to it
+        d = np.abs(est - tracks[0])
+        assert np.all(d[:, :2] < 0.01) and np.any(d[:, :2] > 1e-8)
+
+
+def test_gpx_has_three_tracks_and_the_true_one_is_the_truth(level_flight, track_dirs):
+    import datetime as dt
+    import xml.etree.ElementTree as ET
+
+    ns = {"g": "http://www.topografix.com/GPX/1/1"}
+    root = ET.parse(track_dirs / "gpx" / "tracks.gpx").getroot()
+    assert root.tag == "{http://www.topografix.com/GPX/1/1}gpx" and root.get("version") == "1.1" and root.get("creator")
+    trks = root.findall("g:trk", ns)
+    assert [t.findtext("g:name", namespaces=ns) for t in trks] == ["truth", "pure SINS", "SINS/BDII"]
+    f = _flight_arrays(level_flight)
+    rows = _track_rows(f)
+    pts = trks[0].findall("g:trkseg/g:trkpt", ns)
+    assert len(pts) == len(rows) and all(len(t.findall("g:trkseg/g:trkpt", ns)) == len(rows) for t in trks)
+    lat = np.array([float(p.get("lat")) for p in pts])
+    lon = np.array([float(p.get("lon")) for p in pts])
+    ele = np.array([float(p.findtext("g:ele", namespaces=ns)) for p in pts])
+    np.testing.assert_allclose(lat, np.degrees(f["lat_rad"][rows]), rtol=0, atol=5.1e-10)
+    np.testing.assert_allclose(lon, np.degrees(f["lon_rad"][rows]), rtol=0, atol=5.1e-10)
+    np.testing.assert_allclose(ele, f["h_m"][rows], rtol=0, atol=5.1e-4)
+    t0 = dt.datetime.fromisoformat(str(f["created_utc"])).replace(tzinfo=dt.timezone.utc)
+    times = [dt.datetime.fromisoformat(p.findtext("g:time", namespaces=ns).replace("Z", "+00:00")) for p in pts]
+    np.testing.assert_allclose([(t - t0).total_seconds() for t in times], f["time_s"][rows], atol=1e-3)
+
+
+def test_tracks_are_the_replays_navigation(level_flight):
+    from flightnav.app.interop.common import SensorRun
+    from flightnav.app.interop.tracks import navigate_tracks
+    from flightnav.app.replay import ReplaySettings, replay
+    from flightnav.nav import metrics
+
+    with SensorRun(level_flight) as run:
+        tr = navigate_tracks(run)
+    res = replay(level_flight, ReplaySettings(), warn=None)
+    np.testing.assert_array_equal(tr.t, res.time_s)
+    zeros = np.zeros((len(tr.t), 3))
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (len(tr.t), 1))
+    for name, err in (("sins", res.sins_error), ("sins_bdii", res.sins_bdii_error)):
+        mine = metrics.nav_error(tr.pos[name], zeros, q, tr.pos["truth"], zeros, q)
+        np.testing.assert_array_equal(mine.d_enu_m, err.d_enu_m)
+
+
+def test_cli_export_new_formats_refuse_bad_input_in_one_line(level_flight, tmp_path, capsys):
+    for args, words in ((["gpx", "--gnss-velocity"], ["--gnss-velocity", "kf-gins"]),
+                        (["psins", "--imu", "off"], ["--imu off", "preset"]),
+                        (["kml", "--gnss", "off"], ["--gnss off", "preset"]),
+                        (["kml", "--gnss", str(tmp_path / "nonesuch.toml")], ["nonesuch.toml"])):
+        out = tmp_path / args[0]
+        assert main(["export", args[0], str(level_flight), "-o", str(out), *args[1:]]) == 2, args
+        err = without_compile_note(capsys.readouterr().err)
+        assert len(err.splitlines()) == 1 and all(w in err for w in words), (args, err)
+        assert not out.exists()
+    assert main(["export", "psinz", str(level_flight), "-o", str(tmp_path / "z")]) == 2
+    err = without_compile_note(capsys.readouterr().err)
+    assert all(f in err for f in ("psins", "kml", "gpx"))
+    assert main(["export", "gpx", str(level_flight), "-o", str(tmp_path / "g")]) == 0
+    assert "tracks.gpx" in capsys.readouterr().out

@@ -9,6 +9,8 @@ that returns the lines of the export's README (docs/interop.md has every column 
   time, :class:`ExportError`;
 * :mod:`.kfgins`: KF-GINS (i2Nav) text files and ``kf-gins.yaml``;
 * :mod:`.csvfmt`: one CSV per group;
+* :mod:`.psins`: PSINS's ``flightnav.mat`` (``imu``, ``avp0``, ``avp``, ``gps``);
+* :mod:`.tracks`: the true, pure-SINS and SINS/BDII tracks as KML and GPX;
 * :mod:`.export`: :func:`export` (the staged output directory and its README) and
   :data:`EXPORTERS`, the registry a new format is added to.
 """
