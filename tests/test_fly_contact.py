@@ -102,6 +102,16 @@ def _session(tmp_path, scenario, clock, duration_s):
     return FlySession(opts, clock=clock, sleep=lambda s: None, log=lambda s: None, say=lambda s: None)
 
 
+def _fly_to_the_end(tmp_path, scenario, duration_s):
+    """Fly a scripted session at 30 frames per (fake) wall second until it ends; (session, its result)."""
+    clock = FakeClock()
+    s = _session(tmp_path, scenario, clock, duration_s)
+    s.start()
+    while s.frame():
+        clock.t += 1.0 / 30
+    return s, s.results[0]
+
+
 def _over_g_events(path):
     with open_flight(path) as fl:
         return [(t, d) for t, k, d in fl.events if k == "over-g"]
@@ -137,12 +147,7 @@ def test_a_brief_pull_beyond_the_limit_load_warns_and_the_flight_goes_on(tmp_pat
 def test_a_sustained_pull_beyond_the_limit_load_ends_the_flight(tmp_path):
     # a 5 s dive, then a steady pull-out: about 4.5 g (within the 5.7 g ultimate load) for over 3 s
     sc = _stick_scenario(tmp_path, "pullout", 1500.0, [0.0, 1.0, 6.0, 6.5, 30.0], [0.0, -0.6, -0.6, 0.3, 0.3], 14.0)
-    clock = FakeClock()
-    s = _session(tmp_path, sc, clock, 14.0)
-    s.start()
-    while s.frame():
-        clock.t += 1.0 / 30
-    res = s.results[0]
+    s, res = _fly_to_the_end(tmp_path, sc, 14.0)
     assert res.reason == "out of envelope" and res.crashed, res
     assert "beyond the limit load" in res.detail and f"for {OVER_G_SUSTAIN_S:.1f}" in res.detail, res.detail
     (t0, begin), = _over_g_events(res.path)
@@ -156,12 +161,7 @@ def test_a_sustained_pull_beyond_the_limit_load_ends_the_flight(tmp_path):
 def test_a_pull_beyond_the_ultimate_load_ends_the_flight_at_once(tmp_path):
     # a 7 s dive to ~88 m/s, then half aft stick: past 5.7 g within a tenth of a second
     sc = _stick_scenario(tmp_path, "hard", 1500.0, [0.0, 1.0, 8.0, 8.5, 30.0], [0.0, -0.6, -0.6, 0.5, 0.5], 14.0)
-    clock = FakeClock()
-    s = _session(tmp_path, sc, clock, 14.0)
-    s.start()
-    while s.frame():
-        clock.t += 1.0 / 30
-    res = s.results[0]
+    s, res = _fly_to_the_end(tmp_path, sc, 14.0)
     assert res.reason == "out of envelope" and "beyond the ultimate load (-2.80 to +5.70 g)" in res.detail, res
     (t0, _), = _over_g_events(res.path)
     assert res.sim_s < t0 + 0.5, "not held for the sustained time"
