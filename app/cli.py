@@ -144,9 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's master seed (0 to 2**63 - 1)")
     fl.add_argument("--controls", type=Path, metavar="FILE", help="user controls file over assets/controls.toml (docs/controls.md)")
 
-    ex = sub.add_parser("export", help="write a flight in a peer tool's format (kf-gins, psins, csv, kml, gpx) "
+    ex = sub.add_parser("export", help="write a flight in a peer tool's format (kf-gins, psins, gnss-ins-sim, csv, kml, gpx) "
                         "with flightnav's sensor errors")
     ex.add_argument("format", metavar="FORMAT", help="kf-gins (KF-GINS text files and kf-gins.yaml), psins (a PSINS .mat), "
+                    "gnss-ins-sim (its CSV files), "
                     "csv (one file per group), kml or gpx (the true, SINS and SINS/BDII tracks)")
     ex.add_argument("flight", type=Path, help="a flight file written by 'flightnav run' or 'flightnav fly'")
     ex.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
@@ -158,6 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--gnss-velocity", action="store_true",
                     help="kf-gins: write the 13-column gnss.txt with velocity N E D and its sigmas")
     ex.add_argument("--force", action="store_true", help="replace DIR if it is not empty")
+
+    im = sub.add_parser("import", help="turn a recorded log (kf-gins, navego, ulog, csv) into a measured flight file")
+    im.add_argument("format", metavar="FORMAT", help="kf-gins (KF-GINS IMU/GNSS text, a .nav reference, or its kf-gins.yaml), "
+                    "navego (NaveGo .mat with imu, gnss, ref), ulog (a PX4 .ulg), csv (CSV files with a --mapping TOML)")
+    im.add_argument("source", type=Path, nargs="+", metavar="SOURCE", help="the log's files (or a directory holding them)")
+    im.add_argument("-o", "--output", type=Path, required=True, metavar="FLIGHT.h5", help="the measured flight file to write")
+    im.add_argument("--config", type=Path, metavar="FILE",
+                    help="kf-gins: its YAML configuration (noise model, initial state); the IMU noise model is kept in the file")
+    im.add_argument("--mapping", type=Path, metavar="FILE.toml", help="csv: which column is what, its unit and frame (docs/interop.md)")
+    im.add_argument("--imu-rate", type=_positive_float, metavar="HZ",
+                    help="the IMU's nominal rate (default: from the median sample interval)")
+    im.add_argument("--force", action="store_true", help="replace FLIGHT.h5 if it exists")
 
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
@@ -372,6 +385,26 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_import(args) -> int:
+    from .interop.common import LogError
+    from .interop.importers import IMPORTERS, import_log, summary_lines
+
+    if args.format not in IMPORTERS:
+        raise UserError(f"import format {args.format!r}: allowed: {', '.join(IMPORTERS)}")
+    if args.output.is_dir():
+        raise UserError(f"-o {args.output}: is a directory; give a file name such as flight.h5")
+    _check_writable("-o", args.output, args.output.parent)
+    try:
+        path, log = import_log(args.format, args.source, args.output, config=args.config, mapping=args.mapping,
+                               rate_hz=args.imu_rate, force=args.force)
+    except LogError as e:
+        raise UserError(str(e)) from None
+    print(f"flightnav: imported {', '.join(str(s) for s in args.source)} ({args.format}) into {path}")
+    for line in summary_lines(path, log):
+        print(f"  {line}")
+    return 0
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import list_scenarios, load_scenario
 
@@ -401,7 +434,7 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_USAGE
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios,
-               "fly": _cmd_fly, "export": _cmd_export}[args.command]
+               "fly": _cmd_fly, "export": _cmd_export, "import": _cmd_import}[args.command]
     try:
         if args.command in ("run", "replay", "fly", "export"):  # a line on stderr if numba compiles (app.compilenote)
             from .compilenote import first_compile_note

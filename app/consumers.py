@@ -31,6 +31,8 @@ __all__ = ["KEYS", "ErrorStat", "combine", "ErrorStatistics", "FigureSeries", "E
 
 #: Quantities of the error statistics (``nav.metrics.SUMMARY_KEYS``).
 KEYS = metrics.SUMMARY_KEYS
+#: Navigation states of the error state (attitude, velocity, position): a measured flight's NEES.
+NAV_STATES = 9
 
 
 @dataclass
@@ -136,6 +138,10 @@ class ErrorStatistics:
                     self._mean(sol.pos)
                 continue
             pos_t, vel_t, quat_t = reference_rows(block.reference, _rows(block, sol))
+            ok = np.isfinite(pos_t[:, 0])  # a recorded reference may not span the whole record
+            if not ok.all():
+                sol = PairSolutions(sol.t[ok], sol.pair[ok], sol.pos[ok], sol.v_n[ok], sol.q_nb[ok])
+                pos_t, vel_t, quat_t = pos_t[ok], vel_t[ok], quat_t[ok]
             _add_errors(self.stats[name], sol.pos, sol.v_n, sol.q_nb, pos_t, vel_t, quat_t)
             if j == 0:
                 self._mean(pos_t)
@@ -215,6 +221,7 @@ class EpochRecorder:
         self._truth: list[dict] = []
         self._prev_err = None  # true sensor errors of the previous block's last increment
         self.latest: tuple[FilterEpochs, dict] | None = None
+        self.nees_dof = 15  # states in the NEES (9 navigation states for measured increments)
 
     def consume(self, block: Block, aiding: Aiding, steps: dict[str, NavStep]) -> None:
         terr = aiding.imu_error
@@ -237,6 +244,12 @@ class EpochRecorder:
                 if block.reference is not None and e.P is not None:
                     ee = estimation_error(e, *reference_rows(block.reference, r), gt, at_)
                     d["err"], d["nees"] = ee, metrics.nees(ee, e.P)
+            elif block.reference is not None and e.P is not None:
+                # measured increments: the true sensor errors are unknown, so the NEES is that of
+                # the 9 navigation states against the reference (NaN where it has no sample)
+                ee = estimation_error(e, *reference_rows(block.reference, r))
+                d["err"], d["nees"] = ee, metrics.nees(ee[:, :NAV_STATES], e.P[:, :NAV_STATES, :NAV_STATES])
+                self.nees_dof = NAV_STATES
             if e.P is not None:
                 e = dataclasses.replace(e, P=None)
             self._epochs.append(e)
@@ -258,7 +271,8 @@ class EpochRecorder:
         if e is None:
             return None
         return {"t": e.t, "sigma": e.sigma, "innovation": e.innovation, "innovation_sigma": e.innovation_sigma,
-                "accepted": e.accepted, "fix": e.fix, "gyro_est": e.gyro_b, "acc_est": e.acc_b, **self.truth(), "nis": e.nis}
+                "accepted": e.accepted, "fix": e.fix, "gyro_est": e.gyro_b, "acc_est": e.acc_b, **self.truth(), "nis": e.nis,
+                "nees_dof": self.nees_dof}
 
 
 class WallTime:

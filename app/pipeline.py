@@ -181,6 +181,7 @@ class SensorStage:
     """
 
     def __init__(self, specs: SensorSpecs, seeds: dict, ts: float, outages=None):
+        self.outages = list(outages or ())
         self.imu = S.ImuErrors(specs.imu, ts, seeds["imu"])
         self.baro = S.BaroAltimeter(specs.baro, seeds["baro"]) if specs.baro is not None else None
         self.gnss = S.GnssReceiver(specs.gnss, seeds["gnss"], outages=outages or None) if specs.gnss is not None else None
@@ -188,10 +189,11 @@ class SensorStage:
     def apply(self, block: Block, mask_s=()) -> Aiding:
         """The aiding of ``block``; fixes inside the intervals ``mask_s`` (``[start, end)``, s:
         a live flight's outages toggled as it flies) are made outage epochs."""
-        if not block.error_free:
+        if not block.error_free:  # recorded fixes: planned outages too are masked here
             fx = block.fixes
-            if fx is not None and mask_s and len(fx):
-                fx = mask_fixes(fx, mask_s)
+            mask = list(mask_s) + self.outages if self.outages else mask_s
+            if fx is not None and mask and len(fx):
+                fx = mask_fixes(fx, mask)
             return Aiding(block.dtheta_b, block.dv_b, fx, block.baro, None)
         if block.reference is None:
             raise PipelineError(f"block at row {block.row0}: error-free increments without a reference; "
@@ -260,14 +262,15 @@ class SinsBdiiNavigator:
     """The SINS/BDII Kalman filter (:class:`nav.integration.SinsBdii`) on the aiding's fixes.
 
     ``keep_covariance``: keep each epoch's covariance (NEES needs it; the live flight does not).
+    ``t0``: the time of the initial state (a measured flight's navigation may start after 0), s.
     """
 
     name = "sins_bdii"
 
     def __init__(self, init: S.PerturbedState, ts: float, imu_spec: S.ImuSpec, init_spec: S.InitialErrorSpec, *,
                  attitude: str = "two-sample", baro_tau_s: float = BARO_TAU_S, sensor_model: str = "markov",
-                 feedback: bool = True, keep_covariance: bool = True):
-        self.kf = SinsBdii(init.lat, init.lon, init.h, init.v_n, init.q_nb, ts, imu_spec, init_spec, t0=0.0,
+                 feedback: bool = True, keep_covariance: bool = True, t0: float = 0.0):
+        self.kf = SinsBdii(init.lat, init.lon, init.h, init.v_n, init.q_nb, ts, imu_spec, init_spec, t0=t0,
                            sensor_model=sensor_model, feedback=feedback, vertical=FILTER_VERTICAL,
                            baro_tau_s=baro_tau_s, algorithm=attitude, keep_covariance=keep_covariance)
 

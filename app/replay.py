@@ -23,6 +23,7 @@ import math
 import multiprocessing
 import sys
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,6 +139,9 @@ class RunResult:
     lat_mean: float = 0.0
     h_mean: float = 0.0
     sins_description: str = ""
+    n_pairs: int = 0  #: SINS updates navigated (with or without a reference)
+    solutions: dict | None = None  #: decimated solutions per navigator (a record without a reference)
+    record: dict | None = None  #: a measured flight's timing report and start (None: simulated)
 
 
 @dataclass
@@ -297,6 +301,11 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
         if warn is not None:
             warn(msg)
 
+    if flight.measured:
+        with flight:
+            from .recorded import replay_measured
+
+            return replay_measured(flight, settings, progress, t_start, note, warnings)
     with flight:
         try:
             imu_hz = float(flight.attrs["imu_rate_hz"])
@@ -412,14 +421,15 @@ def run_one(flight_path, settings: ReplaySettings, choice: dict, seed: tuple, pr
         raise ReplayError(str(exc)) from None
 
 
-def make_navigators(settings: ReplaySettings, specs, init, ts: float, *, keep_covariance: bool = True) -> list:
-    """The navigators a replay runs: the pure SINS, and the SINS/BDII filter unless ``filter="none"``."""
+def make_navigators(settings: ReplaySettings, specs, init, ts: float, *, keep_covariance: bool = True, t0: float = 0.0) -> list:
+    """The navigators a replay runs: the pure SINS, and the SINS/BDII filter unless ``filter="none"``
+    (``t0``: the time of the initial state, s)."""
     navigators = [P.PureSinsNavigator(init, ts, attitude=settings.attitude, vertical=settings.vertical,
                                       baro_tau_s=settings.baro_tau_s)]
     if settings.filter == "sins-bdii":
         navigators.append(P.SinsBdiiNavigator(init, ts, specs.imu, specs.initial, attitude=settings.attitude,
                                               baro_tau_s=settings.baro_tau_s, sensor_model=settings.sensor_model,
-                                              feedback=settings.feedback, keep_covariance=keep_covariance))
+                                              feedback=settings.feedback, keep_covariance=keep_covariance, t0=t0))
     return navigators
 
 
@@ -444,7 +454,7 @@ def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) 
         fig_sins=figs.errors("sins"), fig_sins_bdii=figs.errors("sins_bdii"), ep=epochs.result(),
         n_rejected=kf.n_rejected if kf else 0, n_updates=kf.n_updates if kf else 0, n_fixes=stats.n_fixes,
         timing_s=dict(wall.seconds), lat_mean=stats.mean_lat_rad, h_mean=stats.mean_h_m,
-        sins_description=navigators[0].describe(),
+        sins_description=navigators[0].describe(), n_pairs=source.n_imu // 2,
     )
 
 
@@ -457,22 +467,28 @@ def _nees_summary(runs: list[RunResult]) -> tuple[dict | None, dict | None]:
     t = eps[0]["t"][:k]
     nees = np.array([e["nees"][:k] for e in eps])  # (runs, k)
     avg = np.mean(nees, axis=0)
-    lo, hi = metrics.nees_band(len(eps), 15)
+    dof = int(eps[0].get("nees_dof", 15))
+    lo, hi = metrics.nees_band(len(eps), dof)
     after = t >= CONVERGENCE_S if t.size and t[-1] > 2 * CONVERGENCE_S else np.ones(t.shape, bool)
     some = bool(after.any())  # no epoch (a flight shorter than the first update): null, not NaN
-    summary = {"mean": float(np.mean(avg[after])) if some else None,
-               "fraction_in_95_band": metrics.fraction_in_band(avg[after], (lo, hi)) if some else None,
-               "band": [float(lo), float(hi)], "dof": 15, "runs": len(eps), "after_s": float(t[after][0]) if some else None}
+    some = some and bool(np.isfinite(avg[after]).any())  # (a recorded reference may not span the record)
+    fin = after & np.isfinite(avg)
+    summary = {"mean": float(np.mean(avg[fin])) if some else None,
+               "fraction_in_95_band": metrics.fraction_in_band(avg[fin], (lo, hi)) if some else None,
+               "band": [float(lo), float(hi)], "dof": dof, "runs": len(eps), "after_s": float(t[after][0]) if some else None}
     err = np.array([e["err"][:k] for e in eps])  # (runs, k, 15)
     sig = np.array([e["sigma"][:k] for e in eps])
-    curves = {"t": t, "nees_avg": avg, "band": (lo, hi), "rms_err": np.sqrt(np.nanmean(err**2, axis=0)),
+    with warnings.catch_warnings():  # (the sensor states of a measured flight have no truth: NaN columns)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rms_err = np.sqrt(np.nanmean(err**2, axis=0))
+    curves = {"t": t, "nees_avg": avg, "band": (lo, hi), "rms_err": rms_err,
               "mean_sigma": np.mean(sig, axis=0), "runs": len(eps)}
     return summary, curves
 
 
 def _assemble(runs: list[RunResult], settings: ReplaySettings, settings_out: dict, t_start: float) -> ReplayResult:
     r0 = runs[0]
-    n = r0.stats["sins"][KEYS[0]].count
+    n = r0.n_pairs or r0.stats["sins"][KEYS[0]].count
     summary = {
         "format": "flightnav-replay-summary",
         "version": 1,
@@ -594,6 +610,10 @@ def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
 
     r0 = result.runs[0]
     s = result.summary
+    if r0.fig_sins is None:  # a measured flight without a reference: the filter's own view
+        from .recorded import write_recorded_report
+
+        return write_recorded_report(result, out, command)
     figs = report.nav_error_figures(out, [("SINS", r0.fig_t, r0.fig_sins)], lat_rad=result.lat_rad, h_m=result.h_m)
     table = {"SINS": s["sins"]}
     notes = [f"{s['duration_s'] / 3600:.2f} h of flight, {s['runs']} run(s); SINS: {s['settings']['sins']}."]
@@ -604,7 +624,7 @@ def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
             t_k = r0.fig_t[-len(r0.fig_sins_bdii):]
         figs += report.sins_bdii_figures(out, (r0.fig_t, r0.fig_sins), (t_k, r0.fig_sins_bdii),
                                          {"t": ep["t"], "sigma": ep["sigma"]}, lat_rad=result.lat_rad, h_m=result.h_m)
-        figs += report.plot_sensor_errors(out, ep["t"], ep["gyro_est"], ep["gyro_true"], ep["acc_est"], ep["acc_true"],
+        figs += report.plot_sensor_errors(out, ep["t"], ep["gyro_est"], ep.get("gyro_true"), ep["acc_est"], ep.get("acc_true"),
                                           sigma_gyro=ep["sigma"][:, E.GYRO], sigma_acc=ep["sigma"][:, E.ACC])
         fix = ep["fix"]
         if np.any(fix):
@@ -615,7 +635,7 @@ def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
         if sb.get("nees") and sb["nees"]["mean"] is not None:
             n = sb["nees"]
             notes.append(f"SINS/BDII: average NEES {n['mean']:.2f} over the epochs after {n['after_s']:.0f} s "
-                         f"(15 states, {n['runs']} run(s); {100 * n['fraction_in_95_band']:.0f}% of epochs inside the 95% band "
+                         f"({n['dof']} states, {n['runs']} run(s); {100 * n['fraction_in_95_band']:.0f}% of epochs inside the 95% band "
                          f"[{n['band'][0]:.2f}, {n['band'][1]:.2f}]); {sb['rejected_updates']} of "
                          f"{sb['updates'] + sb['rejected_updates']} fixes rejected by the gate.")
         c = result.curves
@@ -648,6 +668,8 @@ def format_line(result: ReplayResult) -> str:
 
     def part(name, s):
         h = s["horizontal_position_error_m"]
+        if h["rms"] is None:  # no reference: the solution only
+            return f"{name}: no reference to compare with"
         return (f"{name} horizontal error rms {h['rms']:.1f} m, max {h['max']:.1f} m, final {h['final']:.1f} m; "
                 f"velocity rms {s['velocity_error_m_s']['rms']:.3f} m/s; "
                 f"attitude rms {s['attitude_error_deg']['rms'] * 3600:.1f} arcsec")
@@ -657,7 +679,12 @@ def format_line(result: ReplayResult) -> str:
         sb = sm["sins_bdii"]
         line += " | " + part("SINS/BDII", sb)
         if sb.get("nees") and sb["nees"]["mean"] is not None:
-            line += f"; NEES mean {sb['nees']['mean']:.1f} (15 states)"
+            line += f"; NEES mean {sb['nees']['mean']:.1f} ({sb['nees']['dof']} states)"
+        inn = sb.get("innovations")
+        if inn and inn.get("nis"):
+            line += (f"; NIS mean {inn['nis']['mean']:.2f} ({inn['nis']['mean_dof']:g} per fix, "
+                     f"{100 * inn['nis']['fraction_in_95_band']:.0f}% in the 95% band); "
+                     f"final sigma {inn['final_sigma']['horizontal_position_m']:.1f} m horizontal")
         line += f"; {sb['rejected_updates']} fixes rejected"
     if "bdii" in sm:
         line += f" | BDII alone horizontal rms {sm['bdii']['horizontal_position_error_m']['rms']:.1f} m"

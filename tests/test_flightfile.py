@@ -156,7 +156,7 @@ def test_round_trip_bit_for_bit(tmp_path, monkeypatch, chunk_rows):
         assert np.array_equal(fl.read("truth/v_n", 10, 20), want["truth"]["v_n"][10:20])
         assert fl.events == [(0.5, "gear", "gear down, 3 green"), (1.25, "ground impact", "vertical speed -3.2 m/s, ü")]
         a = fl.attrs
-        assert a["format"] == FORMAT and a["format_version"] == FORMAT_VERSION == 1
+        assert a["format"] == FORMAT and a["format_version"] == 1 and FORMAT_VERSION == 2
         for key in ("flightnav_version", "jsbsim_version", "created_utc", "aircraft", "scenario_name",
                     "scenario_toml", "sim_rate_hz", "imu_rate_hz", "pilot_rate_hz", "seed"):
             assert a[key] == META[key], key
@@ -312,7 +312,7 @@ def _foreign(tmp_path):
 def _future(tmp_path):
     p = write_flight(tmp_path / "future.h5", 100).close("duration")
     with h5py.File(p, "r+") as f:
-        f.attrs["format_version"] = np.int64(2)
+        f.attrs["format_version"] = np.int64(FORMAT_VERSION + 1)
     return p
 
 
@@ -333,7 +333,7 @@ def _renamed_part(tmp_path):
     (_text, ["not an HDF5 file"]),
     (_truncated, ["truncated"]),
     (_foreign, ["not a flightnav flight file"]),
-    (_future, ["version 2", "upgrade flightnav"]),
+    (_future, ["version 3", "upgrade flightnav"]),
     (_part, ["unfinished", "flightnav recover"]),
     (_renamed_part, ["unfinished", "flightnav recover"]),
 ])

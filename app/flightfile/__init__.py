@@ -1,4 +1,6 @@
-"""The flightnav flight file (format version 1): truth, IMU, pilot and events in one HDF5 file.
+"""The flightnav flight file: a simulated flight (format version 1: truth, error-free IMU, pilot
+and events) or a recorded one (format version 2: measured IMU, GNSS fixes, baro, reference) in
+one HDF5 file.
 
 One flight is one HDF5 file that any HDF5 reader opens without flightnav (h5py, MATLAB or
 Octave ``h5read``, pandas through h5py). ``docs/flight-file.md`` is the reference for the
@@ -15,6 +17,9 @@ Writing
     :func:`recover` refuse a flight still being written. :class:`BackgroundFlightWriter` has
     the same API but leaves the HDF5 and gzip work to a child process that follows the
     journal, so the simulation loop only pays for checking each block and one ``writev``.
+Importing
+    :func:`write_measured` writes a :class:`MeasuredLog` (what an importer read from a log)
+    as a finished version-2 file, atomically.
 Reading
     :func:`open_flight` validates the file and returns a lazy :class:`Flight`; :func:`info`
     summarizes a file in a dict.
@@ -34,15 +39,24 @@ and the final rename), :mod:`.store` (the HDF5 side of a ``.part``), :mod:`.reco
 """
 
 from .background import BackgroundFlightWriter
+from .measured import BaroRecord, GnssRecord, ImuRecord, MeasuredLog, ReferenceRecord, write_measured
 from .reader import Flight, info, open_flight
 from .recording import FlightWriter
 from .recovery import recover
-from .schema import FORMAT, FORMAT_VERSION, SCHEMA, Column, FlightFileError
+from .schema import FORMAT, FORMAT_VERSION, MEASURED_SCHEMA, SCHEMA, SIMULATED_VERSION, Column, FlightFileError
 
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
+    "SIMULATED_VERSION",
     "SCHEMA",
+    "MEASURED_SCHEMA",
+    "MeasuredLog",
+    "ImuRecord",
+    "GnssRecord",
+    "BaroRecord",
+    "ReferenceRecord",
+    "write_measured",
     "Column",
     "FlightFileError",
     "FlightWriter",

@@ -16,7 +16,17 @@ import h5py
 import numpy as np
 
 from .lock import check_not_written
-from .schema import FORMAT, FORMAT_VERSION, SCHEMA, FlightFileError, h5err, part_path
+from .schema import (
+    FORMAT,
+    FORMAT_VERSION,
+    IMU_KINDS,
+    MEASURED_REQUIRED,
+    MEASURED_SCHEMA,
+    SCHEMA,
+    FlightFileError,
+    h5err,
+    part_path,
+)
 
 __all__ = ["Flight", "open_flight", "info"]
 
@@ -81,7 +91,7 @@ def check_format(f: h5py.File, p: pathlib.Path) -> int:
         raise FlightFileError(f"{p}: has no valid format_version attribute ({version!r}); the file is damaged, copy it again")
     if version > FORMAT_VERSION:
         raise FlightFileError(
-            f"{p}: is flight file format version {version}, this flightnav reads only version {FORMAT_VERSION}; "
+            f"{p}: is flight file format version {version}, this flightnav reads versions 1 to {FORMAT_VERSION}; "
             f"upgrade flightnav")
     if version < 1:
         raise FlightFileError(f"{p}: has unsupported format_version {version}; the file is damaged, copy it again")
@@ -108,7 +118,12 @@ class Flight:
     imu_attrs : dict
         ``/imu`` attributes (``method``, ``pairing``).
     pilot_attrs : dict
-        ``/pilot`` attributes (``source``).
+        ``/pilot`` attributes (``source``); empty for a measured flight.
+    kind : str
+        ``"error-free"`` (a simulated flight: exact increments and the truth) or ``"measured"``
+        (format version 2: recorded increments, fixes, heights and an optional reference).
+    schema : dict
+        The schema of its kind (:data:`SCHEMA` or :data:`MEASURED_SCHEMA`).
 
     Notes
     -----
@@ -124,12 +139,30 @@ class Flight:
         self.initial = _attrs(f["initial"]) if "initial" in f else {}
         self.seeds = _attrs(f["seeds"]) if "seeds" in f else {}
         self.imu_attrs = _attrs(f["imu"])
-        self.pilot_attrs = _attrs(f["pilot"])
+        self.pilot_attrs = _attrs(f["pilot"]) if "pilot" in f else {}
+        self.kind = str(self.attrs.get("imu_kind", "error-free"))
+        self.schema = MEASURED_SCHEMA if self.kind == "measured" else SCHEMA
+        self._names = tuple(f"{g}/{c.name}" for g, cols in self.schema.items() if g in f for c in cols)
+        m = f.get("imu_model")
+        self.imu_model = _attrs(m) if m is not None else {}
+
+    @property
+    def measured(self) -> bool:
+        """True for a recorded flight (measured increments, no truth)."""
+        return self.kind == "measured"
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Dataset names of the schema, e.g. ``"truth/v_n"``."""
-        return tuple(f"{g}/{c.name}" for g, cols in SCHEMA.items() for c in cols)
+        """Dataset names in the file, e.g. ``"truth/v_n"`` (those of its kind's schema)."""
+        return self._names
+
+    def has(self, group: str) -> bool:
+        """Whether the file has ``group`` (e.g. ``"gnss"``, ``"reference"``)."""
+        return any(n.startswith(group.strip("/") + "/") for n in self._names)
+
+    def group(self, group: str) -> dict[str, np.ndarray]:
+        """Every dataset of ``group`` read whole: name -> array (``{}`` if the file lacks it)."""
+        return {n.split("/", 1)[1]: self.dataset(n) for n in self._names if n.startswith(group + "/")}
 
     def _ds(self, name: str) -> h5py.Dataset:
         if self._f is None:
@@ -221,14 +254,27 @@ def open_flight(path) -> Flight:
                               + RECOVER_HINT.format(p=p))
     f = open_h5(p)
     try:
-        check_format(f, p)
+        version = check_format(f, p)
         if "complete" not in f.attrs:
             raise FlightFileError(f"{p}: is an unfinished flight file (no completion record); " + RECOVER_HINT.format(p=p))
-        for g, cols in SCHEMA.items():
+        kind = attr_value(f.attrs.get("imu_kind", "error-free")) if version >= 2 else "error-free"
+        if kind not in IMU_KINDS:
+            raise FlightFileError(f"{p}: has imu_kind {kind!r}, expected one of {', '.join(IMU_KINDS)}; "
+                                  "the file is damaged, copy it again from its source")
+        schema = MEASURED_SCHEMA if kind == "measured" else SCHEMA
+        for g, cols in schema.items():
+            if kind == "measured" and g not in MEASURED_REQUIRED and g not in f:
+                continue
             for c in cols:
                 if f"{g}/{c.name}" not in f:
                     raise FlightFileError(f"{p}: lacks the dataset /{g}/{c.name}; "
                                           f"the file is damaged, copy it again from its source")
+        if kind == "measured":
+            rows = {g: {f[f"{g}/{c.name}"].shape[0] for c in cols} for g, cols in schema.items() if g in f}
+            for g, counts in rows.items():
+                if len(counts) > 1:
+                    raise FlightFileError(f"{p}: the datasets of /{g} have different row counts ({sorted(counts)}); "
+                                          "the file is damaged, write it again with flightnav import")
         return Flight(f, p)
     except FlightFileError:
         f.close()
@@ -246,8 +292,8 @@ def info(path) -> dict[str, Any]:
     dict
         ``path, format_version, flightnav_version, jsbsim_version, created_utc, aircraft,
         scenario_name, seed, sim_rate_hz, imu_rate_hz, pilot_rate_hz, duration_s, samples,
-        imu_samples, pilot_samples, events, complete (bool), end_reason, end_detail,
-        file_size_bytes`` and ``start`` = ``{lat_deg, lon_deg, alt_m, heading_deg,
+        imu_samples, pilot_samples, imu_kind, gnss_fixes, baro_samples, reference (its label or
+        None), source_format, events, complete (bool), end_reason, end_detail, file_size_bytes`` and ``start`` = ``{lat_deg, lon_deg, alt_m, heading_deg,
         airspeed_m_s, on_ground}`` (from ``/initial``).
     """
     with open_flight(path) as fl:
@@ -272,7 +318,13 @@ def info(path) -> dict[str, Any]:
             "duration_s": a.get("duration_s"),
             "samples": a.get("samples"),
             "imu_samples": fl.shape("imu/time_s")[0],
-            "pilot_samples": fl.shape("pilot/time_s")[0],
+            "pilot_samples": fl.shape("pilot/time_s")[0] if fl.has("pilot") else 0,
+            "imu_kind": fl.kind,
+            "gnss_fixes": fl.shape("gnss/time_s")[0] if fl.has("gnss") else 0,
+            "baro_samples": fl.shape("baro/time_s")[0] if fl.has("baro") else 0,
+            "reference": (a.get("reference_label") or "reference") if fl.has("reference") else
+                         ("truth (simulation)" if fl.has("truth") else None),
+            "source_format": a.get("source_format"),
             "events": fl.shape("events/time_s")[0],
             "complete": bool(a.get("complete")),
             "end_reason": a.get("end_reason"),

@@ -1,6 +1,9 @@
-"""The flight file's schema (format version 1) and the checks of what a writer is given.
+"""The flight file's schema (format versions 1 and 2) and the checks of what a writer is given.
 
-:data:`SCHEMA` is the executable form of ``docs/flight-file.md``: every group and dataset with
+:data:`SCHEMA` is the executable form of ``docs/flight-file.md`` for a simulated flight (format
+version 1: truth, error-free IMU, pilot, events); :data:`MEASURED_SCHEMA` for a recorded one
+(format version 2, ``imu_kind = "measured"``: measured IMU with a time per sample, and optional
+recorded GNSS fixes, barometric heights and a labelled reference). Every group and dataset with
 its width, unit, frame and compression. :func:`create_datasets` lays it out in an HDF5 file;
 :func:`check_header`, :func:`check_blocks`, :func:`check_event` and :func:`final_attrs` validate
 the caller's dicts, arrays and texts (``ValueError``: a programming error, never a file's fault).
@@ -23,7 +26,13 @@ import numpy as np
 from ..text import one_line
 
 FORMAT = "flightnav-flight"
-FORMAT_VERSION = 1
+#: The newest format version this flightnav reads (and writes for a measured flight). A simulated
+#: flight is still written as version 1: nothing in it changed, so older readers keep reading it.
+FORMAT_VERSION = 2
+#: The version of a simulated flight (truth + error-free increments).
+SIMULATED_VERSION = 1
+#: ``imu_kind`` root attribute: what the increments in ``/imu`` are (version 1: always error-free).
+IMU_KINDS = ("error-free", "measured")
 
 #: HDF5 file-format bounds. SWMR needs at least the 1.10 format; capping it at 1.10 keeps the
 #: files readable by every HDF5 library from 1.10 on (MATLAB, Octave, older h5py), whatever
@@ -117,6 +126,44 @@ SCHEMA: dict[str, tuple[Column, ...]] = {
         Column("detail", None, "", "", "", "one-line detail of the event", "str"),
     ),
 }
+
+#: Groups of a measured flight (format version 2): ``imu`` always, the others when the source has them.
+MEASURED_SCHEMA: dict[str, tuple[Column, ...]] = {
+    "imu": (
+        Column("time_s", None, "s", "", "",
+               "end time of each measured interval (per sample: real logs jitter and drop samples), flight time"),
+        Column("dtheta_b", 3, "rad", "RFU", "right,forward,up",
+               "measured angle increment over the interval (sensor errors included)", compress=False),
+        Column("dv_b", 3, "m/s", "RFU", "right,forward,up",
+               "measured velocity increment over the interval (sensor errors included)", compress=False),
+    ),
+    "gnss": (
+        Column("time_s", None, "s", "", "", "time of each recorded fix, flight time"),
+        Column("lat_rad", None, "rad", "", "", "geodetic latitude of the fix, WGS-84"),
+        Column("lon_rad", None, "rad", "", "", "longitude of the fix"),
+        Column("h_m", None, "m", "", "", "height of the fix above the WGS-84 ellipsoid"),
+        Column("v_n", 3, "m/s", "ENU", "east,north,up", "velocity of the fix; NaN where the receiver gave none"),
+        Column("sigma_pos_n", 3, "m", "ENU", "east,north,up", "position 1-sigma of the fix; NaN where unknown"),
+        Column("sigma_vel_n", 3, "m/s", "ENU", "east,north,up", "velocity 1-sigma of the fix; NaN where unknown"),
+        Column("quality", None, "1", "", "", "fix quality as the source codes it (e.g. PX4 fix_type); NaN where unknown"),
+        Column("n_sat", None, "1", "", "", "satellites used; NaN where unknown"),
+    ),
+    "baro": (
+        Column("time_s", None, "s", "", "", "time of each barometric height, flight time"),
+        Column("h_m", None, "m", "", "", "barometric height (as recorded: its datum is the source's)"),
+    ),
+    "reference": (
+        Column("time_s", None, "s", "", "", "time of each reference sample (its own rate), flight time"),
+        Column("lat_rad", None, "rad", "", "", "geodetic latitude, WGS-84"),
+        Column("lon_rad", None, "rad", "", "", "longitude"),
+        Column("h_m", None, "m", "", "", "height above the WGS-84 ellipsoid"),
+        Column("v_n", 3, "m/s", "ENU", "east,north,up", "velocity relative to the Earth"),
+        Column("q_nb", 4, "1", "", "w,x,y,z", "attitude quaternion taking body RFU to nav ENU"),
+    ),
+    "events": SCHEMA["events"],
+}
+#: Groups a measured flight must have; the others are optional (each complete when present).
+MEASURED_REQUIRED = ("imu", "events")
 
 #: Root attributes given by the caller in ``meta``: name -> Python type.
 META_KEYS: dict[str, type] = {
@@ -227,7 +274,7 @@ def _utc_now() -> str:
 def check_header(meta, initial, seeds, imu_attrs, pilot_source) -> dict:
     """Validate the constructor's arguments; return the attributes to write, per object."""
     _exact_keys(meta, list(META_KEYS), "meta", META_OPTIONAL)
-    root: dict[str, Any] = {"format": FORMAT, "format_version": np.int64(FORMAT_VERSION)}
+    root: dict[str, Any] = {"format": FORMAT, "format_version": np.int64(SIMULATED_VERSION)}
     for k, typ in META_KEYS.items():
         if k in meta:
             root[k] = convert(meta[k], typ, f"meta[{k!r}]")

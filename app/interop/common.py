@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightnav.nav import sensors as S
-from flightnav.nav.attitude import q_to_dcm
+from flightnav.nav.attitude import dcm_to_q, q_to_dcm
 
 from ..navsetup import load_specs, scenario_choice
 from ..pipeline import PipelineError, SensorStage
@@ -28,6 +28,7 @@ from ..sources import FlightFileSource
 
 __all__ = [
     "ExportError",
+    "LogError",
     "SensorRun",
     "BLOCK_ROWS",
     "SECONDS_PER_WEEK",
@@ -38,6 +39,7 @@ __all__ = [
     "enu_to_ned",
     "rfu_to_frd",
     "ned_euler_rad",
+    "q_nb_from_ned_euler",
     "write_rows",
 ]
 
@@ -54,6 +56,11 @@ _GPS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.timezone.utc)
 
 class ExportError(Exception):
     """An export cannot run; the message is one line naming the problem and the fix."""
+
+
+class LogError(Exception):
+    """A log cannot be imported (missing file, unknown columns, lacking what replay needs); the
+    message is one line naming the file, the problem and the fix."""
 
 
 class SensorRun:
@@ -203,8 +210,24 @@ def ned_euler_rad(q_nb) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
+def q_nb_from_ned_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+    """flightnav's ENU/RFU ``q_nb`` (N, 4) from NED/FRD ZYX Euler angles (rad): the inverse of
+    :func:`ned_euler_rad`. ``C_enu_rfu = T Rz(yaw) Ry(pitch) Rx(roll) T``."""
+    r, p, y = (np.asarray(a, float) for a in (roll_rad, pitch_rad, yaw_rad))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    C = np.empty(np.broadcast(r, p, y).shape + (3, 3))
+    C[..., 0, 0], C[..., 0, 1], C[..., 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    C[..., 1, 0], C[..., 1, 1], C[..., 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    C[..., 2, 0], C[..., 2, 1], C[..., 2, 2] = -sp, cp * sr, cp * cr
+    return dcm_to_q(_T @ C @ _T)
+
+
 def write_rows(fh, columns: list, fmt, delimiter: str = " ") -> None:
     """Append rows to an open text file: ``columns`` are (n,) or (n, k) arrays side by side."""
     table = np.column_stack([np.asarray(c, float).reshape(len(c), -1) for c in columns])
-    if table.shape[0]:
-        np.savetxt(fh, table, fmt=fmt, delimiter=delimiter)
+    n, k = table.shape
+    fmts = [fmt] * k if isinstance(fmt, str) else list(fmt)
+    if len(fmts) != k:
+        raise ValueError(f"write_rows: {len(fmts)} formats for {k} columns")
+    if n:  # the text numpy.savetxt writes, formatted in one operation (about twice as fast)
+        fh.write(((delimiter.join(fmts) + "\n") * n) % tuple(table.ravel().tolist()))
