@@ -14,14 +14,14 @@ import secrets
 import shutil
 from pathlib import Path
 
-from . import csvfmt, kfgins, psins, tracks
+from . import csvfmt, gnssinssim, kfgins, psins, tracks
 from .common import ExportError, SensorRun
 
 __all__ = ["EXPORTERS", "README_NAME", "GRAVITY_CAVEAT", "export", "check_output_dir"]
 
 #: Writer per format: ``write(run, out_dir, **options) -> README lines``.
 EXPORTERS = {"kf-gins": kfgins.write, "psins": psins.write, "csv": csvfmt.write, "kml": tracks.write_kml,
-             "gpx": tracks.write_gpx}
+             "gpx": tracks.write_gpx, "gnss-ins-sim": gnssinssim.write}
 README_NAME = "README.md"
 GRAVITY_CAVEAT = (
     "Gravity: flightnav's IMU increments are made by inverting its own strapdown (Somigliana normal gravity with a "
