@@ -227,8 +227,18 @@ def _cmd_info(args) -> int:
         print(json.dumps(d, default=float))
         return 0
     s = d["start"]
+    head = f"{args.file}: flightnav flight file, format {d['format_version']}, {'complete' if d.get('complete') else 'recovered (incomplete)'}"
+    if d.get("imu_kind") == "measured":
+        lines = [
+            head + f", measured (imported from {d.get('source_format')})",
+            f"  duration   {d['duration_s']:.1f} s   IMU {d['imu_rate_hz']:g} Hz   samples {d['samples']}   created {d.get('created_utc', '')}",
+            f"  gnss       {d['gnss_fixes']} fixes   baro {d['baro_samples']} heights   reference {d['reference'] or 'none'}",
+            f"  file size  {d['file_size_bytes'] / 1e6:.1f} MB   events {d.get('events', 0)}",
+        ]
+        print("\n".join(lines))
+        return 0
     lines = [
-        f"{args.file}: flightnav flight file, format {d['format_version']}, {'complete' if d.get('complete') else 'recovered (incomplete)'}",
+        head,
         f"  scenario   {d.get('scenario_name', '')}   aircraft {d['aircraft']}   created {d.get('created_utc', '')}",
         f"  duration   {d['duration_s']:.1f} s   end: {d['end_reason']}" + (f" ({d['end_detail']})" if d.get("end_detail") else ""),
         f"  rates      sim {d['sim_rate_hz']} Hz, IMU {d['imu_rate_hz']} Hz   samples {d['samples']}",

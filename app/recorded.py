@@ -125,6 +125,9 @@ def prepare(flight, settings, note) -> RecordedSetup:
         note(f"--baro {settings.baro}: a measured flight uses its recorded barometric heights; the preset is not used")
     notes = []
     has_gnss, has_baro, has_ref = flight.has("gnss"), flight.has("baro"), flight.has("reference")
+    if not has_ref and not has_gnss:
+        raise RecordedError(f"{flight.path}: has neither a reference nor GNSS fixes, so the initial state is unknown; "
+                            "import the log with its GNSS (or a reference)")
     wants_fixes = settings.filter == "sins-bdii"
     if wants_fixes and (settings.gnss == "off" or not has_gnss):
         raise RecordedError(f"{flight.path}: " + ("--gnss off" if has_gnss else "has no GNSS fixes") +

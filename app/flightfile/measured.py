@@ -62,12 +62,18 @@ class ImuRecord:
         Angle (rad) and velocity (m/s) increments over the interval, body Right-Forward-Up.
     rate_hz : float or None
         Nominal sample rate, Hz; None: from the median interval.
+    dt_s : (n,) or None
+        Length of each sample's integration interval, s, when the log records it (PX4's
+        ``*_integral_dt``, ``delta_angle_dt``): then a replay knows exactly which span a sample
+        after dropped ones covers. None (or NaN rows): unknown, the interval since the previous
+        sample is taken (``docs/filter.md``).
     """
 
     t_s: np.ndarray
     dtheta_b: np.ndarray
     dv_b: np.ndarray
     rate_hz: float | None = None
+    dt_s: np.ndarray | None = None
 
 
 @dataclass
@@ -221,7 +227,12 @@ def _check(log: MeasuredLog) -> tuple[dict[str, dict[str, np.ndarray]], float]:
     if abs(med * rate - 1.0) > 0.25:
         raise FlightFileError(f"the IMU's median sample interval {med:g} s does not fit its rate {rate:g} Hz; "
                               f"give the log's true IMU rate")
-    groups = {"imu": {"time_s": t, "dtheta_b": dth, "dv_b": dv}}
+    dt = _opt(imu.dt_s, n, None, "the IMU integration intervals")
+    if (dt <= 0).any() or (dt > 1.0).any():
+        r = int(np.argmax((dt <= 0) | (dt > 1.0)))
+        raise FlightFileError(f"the IMU integration interval row {r} is {dt[r]:g} s; it must be in (0, 1] s "
+                              "(check its unit: s, not us)")
+    groups = {"imu": {"time_s": t, "dtheta_b": dth, "dv_b": dv, "dt_s": dt}}
     g = log.gnss
     if g is not None:
         tg = _times(g.t_s, "the GNSS")

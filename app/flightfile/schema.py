@@ -136,6 +136,8 @@ MEASURED_SCHEMA: dict[str, tuple[Column, ...]] = {
                "measured angle increment over the interval (sensor errors included)", compress=False),
         Column("dv_b", 3, "m/s", "RFU", "right,forward,up",
                "measured velocity increment over the interval (sensor errors included)", compress=False),
+        Column("dt_s", None, "s", "", "",
+               "length of each sample's integration interval when the log records it (PX4 integral dt); NaN: unknown"),
     ),
     "gnss": (
         Column("time_s", None, "s", "", "", "time of each recorded fix, flight time"),

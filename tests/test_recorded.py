@@ -1,0 +1,169 @@
+"""Replays of measured flights (format version 2): recorded sensors in, nothing simulated.
+
+The measured logs are made from simulated flights (tests/measuredgen.py: the replay's own sensor
+stage, the truth as the reference), so every figure has a known truth to be checked against.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from clitools import without_compile_note
+from measuredgen import decimate, jitter_and_drop, measured_log
+
+from flightnav.app.cli import main
+from flightnav.app.flightfile import MeasuredLog, info, open_flight, write_measured
+from flightnav.app.replay import ReplayError, ReplaySettings, replay
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
+
+    out = tmp_path_factory.mktemp("recorded") / "maneuvers.h5"
+    path, end, _ = fly_scenario(load_scenario("maneuvers-short").with_overrides(duration_s=400), out, progress=False,
+                                background_writer=False)
+    assert end[0] == "duration"
+    return path
+
+
+@pytest.fixture(scope="module")
+def log3(flight):
+    return measured_log(flight, seed=3)
+
+
+def _main(capsys, *args):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, without_compile_note(err)
+
+
+def _hrms(result, name="sins_bdii"):
+    return result.summary[name]["horizontal_position_error_m"]["rms"]
+
+
+def test_a_measured_copy_replays_exactly_as_the_simulated_flight(flight, log3, tmp_path):
+    """The same measurements (seed 3), the same initial errors drawn on the reference start: the
+    measured flight's replay (no sensor stage) gives the direct replay's numbers, with the NEES of
+    the 9 navigation states."""
+    p = write_measured(tmp_path / "m.h5", log3)
+    st = ReplaySettings(initial_errors="default", seed=3, vertical="height-aid")
+    direct = replay(flight, st, warn=None)
+    meas = replay(p, ReplaySettings(imu="paper", initial_errors="default", seed=3, vertical="height-aid"), warn=None)
+    for name in ("sins", "sins_bdii"):
+        for q in ("horizontal_position_error_m", "velocity_error_m_s", "attitude_error_deg"):
+            a, b = direct.summary[name][q]["rms"], meas.summary[name][q]["rms"]
+            assert b == pytest.approx(a, rel=1e-6), (name, q)
+    nees = meas.summary["sins_bdii"]["nees"]
+    assert nees["dof"] == 9 and direct.summary["sins_bdii"]["nees"]["dof"] == 15
+    rec = meas.summary["record"]
+    assert rec["imu_kind"] == "measured" and rec["reference"] == "truth (simulation)"
+    assert rec["imu_timing"]["gaps"] == 0 and not rec["imu_timing"]["resampled"]
+    assert "seed" not in meas.summary["seeds"]  # (no stream was drawn)
+
+
+def test_a_reference_that_covers_only_part_of_the_record(log3, tmp_path):
+    """Errors are taken where the reference has samples, and only there."""
+    r = log3.reference
+    cut = r.t_s <= 200.0
+    short = MeasuredLog(log3.imu, log3.gnss, reference=type(r)(r.t_s[cut], r.lat_rad[cut], r.lon_rad[cut], r.h_m[cut],
+                                                                 r.v_n[cut], r.q_nb[cut], "first half"), source_format="test")
+    full = replay(write_measured(tmp_path / "full.h5", log3), ReplaySettings(imu="paper", vertical="height-aid"), warn=None)
+    half = replay(write_measured(tmp_path / "half.h5", short), ReplaySettings(imu="paper", vertical="free"), warn=None)
+    assert half.summary["duration_s"] == full.summary["duration_s"]  # the whole record is navigated
+    n_half = half.runs[0].stats["sins_bdii"]["horizontal_position_error_m"].count
+    n_full = full.runs[0].stats["sins_bdii"]["horizontal_position_error_m"].count
+    assert n_half == pytest.approx(n_full / 2, rel=0.01)
+    assert np.isfinite(_hrms(half))
+    assert half.summary["sins_bdii"]["nees"]["mean"] is not None
+
+
+def test_info_names_what_a_measured_flight_holds(log3, tmp_path, capsys):
+    p = write_measured(tmp_path / "m.h5", log3)
+    d = info(p)
+    assert d["format_version"] == 2 and d["imu_kind"] == "measured"
+    assert d["gnss_fixes"] == len(log3.gnss.t_s) and d["reference"] == "truth (simulation)"
+    code, out, err = _main(capsys, "info", p)
+    assert code == 0 and "format 2" in out, (out, err)
+    with open_flight(p) as fl:
+        assert fl.measured and fl.has("gnss") and not fl.has("truth")
+        assert fl.attrs["source_time_origin_s"] == pytest.approx(log3.imu.t_s[0] - 1.0 / log3.imu.rate_hz)
+
+
+@pytest.mark.parametrize("case, words", [
+    ("no imu model", ["without an IMU noise model", "--imu"]),
+    ("runs", ["--runs 2", "--runs 1"]),
+    ("no sigmas", ["no position sigma", "--gnss"]),
+    ("nothing to start from", ["neither a reference nor GNSS fixes"]),
+])
+def test_replays_a_measured_flight_cannot_do_say_so_in_one_line(log3, tmp_path, capsys, case, words):
+    g = log3.gnss
+    log, extra = log3, ["--imu", "paper"]
+    if case == "no imu model":
+        extra = []
+    elif case == "runs":
+        extra += ["--runs", "2"]
+    elif case == "no sigmas":
+        log = MeasuredLog(log3.imu, type(g)(g.t_s, g.lat_rad, g.lon_rad, g.h_m, g.v_n), reference=log3.reference)
+    elif case == "nothing to start from":
+        log = MeasuredLog(log3.imu, None, reference=None)
+        extra += ["--filter", "none"]
+    p = write_measured(tmp_path / "m.h5", log)
+    code, out, err = _main(capsys, "replay", p, "--quiet", *extra)
+    assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def test_without_a_reference_the_summary_and_report_show_the_filters_own_view(flight, log3, tmp_path, capsys):
+    """No reference: a coarse alignment starts the navigation; the summary has the innovations,
+    a consistent NIS and the filter's sigmas instead of errors; the report draws them. The
+    solution, checked against the truth the test still has, is the filter's usual few metres."""
+    p = write_measured(tmp_path / "noref.h5", MeasuredLog(log3.imu, log3.gnss, reference=None, source_format="test"))
+    code, out, err = _main(capsys, "replay", p, "--imu", "paper", "--quiet", "--summary", tmp_path / "s.json",
+                           "--report", tmp_path / "rep")
+    assert code == 0, err
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["sins_bdii"]["horizontal_position_error_m"]["rms"] is None
+    inn = s["sins_bdii"]["innovations"]
+    assert inn["fixes_used"] > 300 and 4.0 < inn["nis"]["mean"] < 8.0 and inn["nis"]["fraction_in_95_band"] > 0.85
+    assert all(0.5 < v < 1.5 for v in inn["normalized_rms"])
+    assert s["record"]["start"].startswith("coarse alignment")
+    assert "NIS mean" in out
+    for name in ("innovations.png", "nis.png", "filter_sigma.png", "report.md"):
+        assert (tmp_path / "rep" / name).is_file(), name
+    # against the truth the test knows: the filter's solution after convergence
+    res = replay(p, ReplaySettings(imu="paper"), warn=None)
+    sol = res.runs[0].solutions["sins_bdii"]
+    with open_flight(flight) as fl:
+        t = fl["truth/time_s"]
+        lat, lon = fl["truth/lat_rad"], fl["truth/lon_rad"]
+    late = sol.t > 200.0
+    dn = (sol.pos[late, 0] - np.interp(sol.t[late], t, lat)) * 6.37e6
+    de = (sol.pos[late, 1] - np.interp(sol.t[late], t, lon)) * 6.37e6 * np.cos(lat[0])
+    assert np.sqrt(np.mean(dn**2 + de**2)) < 15.0
+
+
+def test_irregular_timing_replays_without_a_jump_in_error(log3, tmp_path):
+    """1% of the IMU rows dropped and 2 ms of sampling jitter (each increment the integral over its
+    own real interval, which the log records as PX4 does): the replay integrates the real
+    intervals, bridges the dropped rows, reports the gaps, and navigates as the regular record."""
+    log = decimate(log3, 2)  # 100 Hz, exactly (increments are integrals: they add)
+    regular = replay(write_measured(tmp_path / "reg.h5", log), ReplaySettings(imu="paper", vertical="height-aid"), warn=None)
+    irr, dropped = jitter_and_drop(log, 0.002, 0.01, np.random.default_rng(5), with_dt=True)
+    res = replay(write_measured(tmp_path / "irr.h5", irr), ReplaySettings(imu="paper", vertical="height-aid"), warn=None)
+    timing = res.summary["record"]["imu_timing"]
+    assert timing["resampled"] and timing["gaps"] >= 0.9 * dropped and timing["gaps"] <= dropped
+    assert 0.001 < timing["jitter_rms_s"] < 0.003
+    a, b = regular.runs[0], res.runs[0]
+    for name in ("fig_sins", "fig_sins_bdii"):
+        ea, eb = getattr(a, name), getattr(b, name)
+        k = min(len(ea.horizontal_m), len(eb.horizontal_m))
+        jump = np.max(np.abs(ea.horizontal_m[:k] - eb.horizontal_m[:k]))
+        assert jump < 0.05 * np.max(ea.horizontal_m[:k]) + 0.5, (name, jump)
+        dvel = np.max(np.abs(ea.velocity_m_s[:k] - eb.velocity_m_s[:k]))
+        assert dvel < 0.02, (name, dvel)
+    assert _hrms(res) == pytest.approx(_hrms(regular), rel=0.05)
