@@ -460,7 +460,7 @@ def _run(flight, settings: ReplaySettings, choice: dict, seed: tuple, progress) 
 
 def _nees_summary(runs: list[RunResult]) -> tuple[dict | None, dict | None]:
     """``nees`` {mean, fraction_in_95_band} over the epochs after convergence, and the MC curves."""
-    eps = [r.ep for r in runs if r.ep is not None]
+    eps = [r.ep for r in runs if r.ep is not None and "nees" in r.ep]  # (none without a reference)
     if not eps:
         return None, None
     k = min(len(e["t"]) for e in eps)

@@ -186,6 +186,7 @@ class MeasuredFlightSource:
         self.n_imu = n - n % 2
         self._i_first = int(np.searchsorted(t_raw, self.t0, side="right"))
         self._regularizer = Regularizer(self.imu_hz, self.t0)
+        self._has_dt = "imu/dt_s" in flight.names
         self.fixes = self._read_fixes(fix_sigmas) if use_gnss and flight.has("gnss") else None
         self.baro = None
         if use_baro and flight.has("baro"):
@@ -236,8 +237,9 @@ class MeasuredFlightSource:
             t = fl.read("imu/time_s", i, i1)
             dth = fl.read("imu/dtheta_b", i, i1)
             dv = fl.read("imu/dv_b", i, i1)
+            dt = fl.read("imu/dt_s", i, i1) if self._has_dt else None
             i = i1
-            tg, dthg, dvg = reg.push(t, dth, dv)
+            tg, dthg, dvg = reg.push(t, dth, dv, dt)
             take = min(tg.shape[0], self.n_imu - row0)
             if take <= 0:
                 continue

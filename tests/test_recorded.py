@@ -15,7 +15,7 @@ from measuredgen import decimate, jitter_and_drop, measured_log
 
 from flightnav.app.cli import main
 from flightnav.app.flightfile import MeasuredLog, info, open_flight, write_measured
-from flightnav.app.replay import ReplayError, ReplaySettings, replay
+from flightnav.app.replay import ReplaySettings, replay
 
 
 @pytest.fixture(scope="module")
@@ -147,23 +147,27 @@ def test_without_a_reference_the_summary_and_report_show_the_filters_own_view(fl
     assert np.sqrt(np.mean(dn**2 + de**2)) < 15.0
 
 
-def test_irregular_timing_replays_without_a_jump_in_error(log3, tmp_path):
-    """1% of the IMU rows dropped and 2 ms of sampling jitter (each increment the integral over its
-    own real interval, which the log records as PX4 does): the replay integrates the real
-    intervals, bridges the dropped rows, reports the gaps, and navigates as the regular record."""
+@pytest.mark.parametrize("jitter_s, drop, with_dt", [(0.002, 0.01, True), (0.0, 0.01, False), (0.002, 0.0, False)])
+def test_irregular_timing_replays_without_a_jump_in_error(log3, tmp_path, jitter_s, drop, with_dt):
+    """Dropped IMU rows (1%) and sampling jitter (+-2 ms; each increment the integral over its own
+    real interval): the replay integrates the real intervals, bridges the dropped rows and reports
+    the gaps. Against the regular record the errors differ only by the lost rows' noise: no jump
+    (one lost increment at 100 Hz would be a 0.1 m/s velocity step), the same filter accuracy.
+    With both jitter and drops the log must record each row's interval (PX4 does: ``dt_s``)."""
     log = decimate(log3, 2)  # 100 Hz, exactly (increments are integrals: they add)
     regular = replay(write_measured(tmp_path / "reg.h5", log), ReplaySettings(imu="paper", vertical="height-aid"), warn=None)
-    irr, dropped = jitter_and_drop(log, 0.002, 0.01, np.random.default_rng(5), with_dt=True)
+    irr, dropped = jitter_and_drop(log, jitter_s, drop, np.random.default_rng(5), with_dt=with_dt)
     res = replay(write_measured(tmp_path / "irr.h5", irr), ReplaySettings(imu="paper", vertical="height-aid"), warn=None)
     timing = res.summary["record"]["imu_timing"]
-    assert timing["resampled"] and timing["gaps"] >= 0.9 * dropped and timing["gaps"] <= dropped
-    assert 0.001 < timing["jitter_rms_s"] < 0.003
+    assert timing["resampled"] and abs(timing["grid_samples"] - regular.summary["record"]["imu_timing"]["grid_samples"]) <= 1
+    assert 0.9 * dropped <= timing["gaps"] <= dropped  # (two neighbours dropped make one gap)
+    if jitter_s:
+        assert 0.5 * jitter_s < timing["jitter_rms_s"] < jitter_s  # uniform +-2 ms: intervals' std 1.63 ms
     a, b = regular.runs[0], res.runs[0]
     for name in ("fig_sins", "fig_sins_bdii"):
         ea, eb = getattr(a, name), getattr(b, name)
         k = min(len(ea.horizontal_m), len(eb.horizontal_m))
-        jump = np.max(np.abs(ea.horizontal_m[:k] - eb.horizontal_m[:k]))
-        assert jump < 0.05 * np.max(ea.horizontal_m[:k]) + 0.5, (name, jump)
-        dvel = np.max(np.abs(ea.velocity_m_s[:k] - eb.velocity_m_s[:k]))
-        assert dvel < 0.02, (name, dvel)
+        d = eb.d_enu_m[:k, :2] - ea.d_enu_m[:k, :2]
+        assert np.abs(np.diff(d, axis=0)).max() < 0.05, name  # metres per second of flight
+        assert np.abs(eb.dv_enu_m_s[:k] - ea.dv_enu_m_s[:k]).max() < 0.05, name
     assert _hrms(res) == pytest.approx(_hrms(regular), rel=0.05)
