@@ -281,6 +281,17 @@ def _check_writable(flag: str, path: Path, folder: Path) -> None:
                         "choose a path in a writable folder") from None
 
 
+def _is_measured(path: Path) -> bool:
+    """Whether ``path`` is a readable measured flight (False for anything else: the command says why later)."""
+    from .flightfile import FlightFileError, open_flight
+
+    try:
+        with open_flight(path) as fl:
+            return fl.measured
+    except FlightFileError:
+        return False
+
+
 def _cmd_replay(args) -> int:
     import shlex
 
@@ -309,6 +320,9 @@ def _cmd_replay(args) -> int:
         raise UserError(f"--rrd {args.rrd}: use a .rrd file name")
     if args.spawn and args.rrd is None:
         raise UserError("--spawn needs --rrd FILE.rrd")
+    if args.rrd is not None and _is_measured(args.flight):
+        raise UserError(f"--rrd: {args.flight} is a measured flight: the Rerun recording re-runs a simulated flight's "
+                        "live navigation; leave --rrd out (the report has the figures)")
     settings = ReplaySettings(imu=args.imu, gnss=args.gnss, baro=args.baro, initial_errors=args.initial_errors,
                               filter=args.filter, seed=args.seed, attitude=args.attitude, vertical=args.vertical,
                               outages=list(args.outage), runs=args.runs,
@@ -446,7 +460,7 @@ def main(argv=None) -> int:
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios,
                "fly": _cmd_fly, "export": _cmd_export, "import": _cmd_import}[args.command]
     try:
-        if args.command in ("run", "replay", "fly", "export"):  # a line on stderr if numba compiles (app.compilenote)
+        if args.command in ("run", "replay", "fly", "export", "import"):  # a line on stderr if numba compiles (app.compilenote)
             from .compilenote import first_compile_note
 
             with first_compile_note(args.command):

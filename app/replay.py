@@ -617,6 +617,10 @@ def _write_report(result: ReplayResult, out: Path, command: str) -> Path:
     figs = report.nav_error_figures(out, [("SINS", r0.fig_t, r0.fig_sins)], lat_rad=result.lat_rad, h_m=result.h_m)
     table = {"SINS": s["sins"]}
     notes = [f"{s['duration_s'] / 3600:.2f} h of flight, {s['runs']} run(s); SINS: {s['settings']['sins']}."]
+    if s.get("record"):  # a measured flight: what it is and what the errors are against
+        rec = s["record"]
+        notes.append(f"Measured flight imported from {rec['source_format']}: recorded sensors, no synthetic error; errors "
+                     f"against its reference ({rec['reference']}); initial state: {rec['start']}.")
     if r0.fig_sins_bdii is not None and r0.ep is not None:
         ep = r0.ep
         t_k = r0.fig_t if len(r0.fig_t) == len(r0.fig_sins_bdii) else None

@@ -76,8 +76,13 @@ class SensorRun:
 
     Attributes: ``flight`` (open :class:`app.flightfile.Flight`), ``choice`` and ``sources``
     (sensor per kind and where it came from), ``specs``, ``seeds`` (stream seeds), ``seed_text``,
-    ``outages_s`` (the flight's outage events), ``source`` (its blocks), ``ts`` (s).
+    ``outages_s`` (the flight's outage events), ``source`` (its blocks), ``ts`` (s), ``measured``.
     Use as a context manager; :meth:`blocks` is a single pass.
+
+    A measured flight (format version 2) is exported as it was recorded: its increments and
+    fixes pass the stage unchanged (``imu`` and ``gnss`` then only name the noise model and the
+    fixes' sigmas written), its reference plays the truth's part, and the navigation starts
+    where a replay starts it (:func:`app.recorded.prepare`). It needs a reference.
     """
 
     def __init__(self, flight_path, imu=None, gnss=None, seed=None, block_rows: int = BLOCK_ROWS):
@@ -88,6 +93,14 @@ class SensorRun:
             self.flight = open_flight(flight_path)
         except FlightFileError as exc:
             raise ExportError(str(exc)) from None
+        self.measured = self.flight.measured
+        if self.measured:
+            try:
+                self._measured(imu, gnss, seed, block_rows)
+            except BaseException:
+                self.flight.close()
+                raise
+            return
         try:
             choice, sources, _ = scenario_choice(self.flight)
             for key, v in (("imu", imu), ("gnss", gnss)):
@@ -119,6 +132,54 @@ class SensorRun:
         self.ts = self.source.ts
         self.stage = SensorStage(self.specs, self.seeds, self.ts, outages=self.outages_s)
 
+    def _measured(self, imu, gnss, seed, block_rows) -> None:
+        from ..recorded import RecordedError, prepare
+        from ..replay import ReplaySettings
+        from ..sources import MeasuredFlightSource
+
+        fl = self.flight
+        if seed is not None:
+            raise ExportError(f"--seed: {fl.path} is a measured flight, exported as recorded; leave --seed out")
+        if not fl.has("reference"):
+            raise ExportError(f"{fl.path}: is a measured flight without a reference; the exports write one as the truth "
+                              "(import the log with its reference, e.g. a post-processed solution or the vehicle's EKF)")
+        if not fl.has("gnss"):
+            raise ExportError(f"{fl.path}: is a measured flight without GNSS fixes; the exports write them: import the "
+                              "log with its GNSS")
+        settings = ReplaySettings(imu=imu, gnss=gnss, vertical="free")
+        try:
+            setup = prepare(fl, settings, lambda msg: None)
+            self.source = MeasuredFlightSource(fl, block_rows, setup.t0, fix_sigmas=setup.fix_sigmas)
+        except (RecordedError, PipelineError) as exc:
+            raise ExportError(str(exc)) from None
+        self.source.start = setup.start
+        self.choice, self.sources = dict(setup.choice), dict(setup.sources)
+        self.specs = setup.specs
+        self.seeds = {}
+        self.seed_text = "none: a measured flight, its recorded sensors written as they are"
+        self.outages_s = []
+        self.ts = self.source.ts
+        self.stage = SensorStage(self.specs._replace(gnss=None, baro=None), {"imu": 0, "gnss": 0, "baro": 0}, self.ts)
+        self.start_method = setup.start_method
+
+    def initial_state(self):
+        """The navigation's initial state (:class:`nav.sensors.PerturbedState`): the truth's first
+        row with the replay's initial errors drawn (a simulated flight), or where a replay of a
+        measured flight starts, without errors."""
+        from ..pipeline import initial_state
+
+        if self.measured:
+            return initial_state(self.source.start, None, 0)
+        return initial_state(self.source.start, self.specs.initial, self.seeds["initial_errors"])
+
+    @property
+    def gnss_rate_hz(self) -> float:
+        """Rate of the fixes, Hz (the receiver's; a measured flight's from its median interval)."""
+        if not self.measured:
+            return float(self.specs.gnss.rate_hz)
+        t = self.flight.read("gnss/time_s")
+        return float(1.0 / np.median(np.diff(t))) if t.size > 1 else 1.0
+
     @property
     def attrs(self) -> dict:
         return self.flight.attrs
@@ -132,8 +193,20 @@ class SensorRun:
             raise ExportError(str(exc)) from None
 
     def truth_rows(self, name: str, block) -> np.ndarray:
-        """Dataset ``truth/NAME`` at the block's new reference rows (those of ``block.reference_new()``)."""
+        """Dataset ``truth/NAME`` at the block's new reference rows (those of ``block.reference_new()``).
+
+        A measured flight's reference has position, velocity and attitude only: ``euler_rad`` is
+        computed from its attitude, and any other quantity (body rates, specific force) is NaN."""
         first = 0 if block.row0 == 0 else 1
+        if self.measured:
+            from flightnav.nav.attitude import q_to_euler
+
+            ref = block.reference_new()
+            if name in ref:
+                return ref[name]
+            if name == "euler_rad":
+                return q_to_euler(ref["q_nb"])
+            return np.full((ref["time_s"].shape[0], 3), np.nan)
         return self.flight.read(f"truth/{name}", block.row0 + first, block.row0 + block.n + 1)
 
     def close(self) -> None:
@@ -223,11 +296,16 @@ def q_nb_from_ned_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
 
 
 def write_rows(fh, columns: list, fmt, delimiter: str = " ") -> None:
-    """Append rows to an open text file: ``columns`` are (n,) or (n, k) arrays side by side."""
+    """Append rows to an open text file: ``columns`` are (n,) or (n, k) arrays side by side.
+
+    The bytes are ``np.savetxt(fh, table, fmt=fmt, delimiter=delimiter)``'s (``fmt``: one format
+    for every column, or one per column), written by the compiled formatter of :mod:`.textio`,
+    five to seven times faster.
+    """
+    from .textio import write_table
+
     table = np.column_stack([np.asarray(c, float).reshape(len(c), -1) for c in columns])
-    n, k = table.shape
-    fmts = [fmt] * k if isinstance(fmt, str) else list(fmt)
-    if len(fmts) != k:
-        raise ValueError(f"write_rows: {len(fmts)} formats for {k} columns")
-    if n:  # the text numpy.savetxt writes, formatted in one operation (about twice as fast)
-        fh.write(((delimiter.join(fmts) + "\n") * n) % tuple(table.ravel().tolist()))
+    if not isinstance(fmt, str) and len(fmt) != table.shape[1]:
+        raise ValueError(f"write_rows: {len(fmt)} formats for {table.shape[1]} columns")
+    if table.shape[0]:
+        write_table(fh, table, fmt, delimiter)

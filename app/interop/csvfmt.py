@@ -1,4 +1,5 @@
-"""CSV export: one file per group (truth, imu, gnss, pilot, events), header names with frames and units.
+"""CSV export: one file per group (truth, imu, gnss, pilot, events), header names with frames and units;
+and CSV import (:func:`read`, any CSV described by a TOML mapping: :mod:`.csv_read`).
 
 Plain comma-separated text with one header line, readable by ``pandas.read_csv``, MATLAB
 ``readtable`` and ``numpy.genfromtxt(..., delimiter=",", names=True)``. Numbers are written with
@@ -16,7 +17,7 @@ import numpy as np
 
 from .common import SensorRun, write_rows
 
-__all__ = ["FILES", "COLUMNS", "write"]
+__all__ = ["FILES", "COLUMNS", "write", "read"]
 
 #: Column names per file.
 COLUMNS = {
@@ -78,3 +79,11 @@ def write(run: SensorRun, out: Path, **_) -> list[str]:
         "- `pilot.csv`: the pilot's normalized controls (roll, pitch, rudder in [-1, 1], throttle in [0, 1]).",
         "- `events.csv`: the flight's events (time, kind, detail; quoted where needed).",
     ]
+
+
+def read(sources, *, config=None, mapping=None, rate_hz=None):
+    """``flightnav import csv``: CSV files through a TOML mapping as a
+    :class:`flightnav.app.flightfile.MeasuredLog` (:func:`.csv_read.read`)."""
+    from .csv_read import read as _read
+
+    return _read(sources, config=config, mapping=mapping, rate_hz=rate_hz)

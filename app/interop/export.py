@@ -102,8 +102,11 @@ def _readme(fmt: str, run: SensorRun, command: str, format_lines: list[str]) -> 
         f"created {a.get('created_utc', 'unknown')!s}, IMU {1.0 / run.ts:g} Hz, {run.source.duration_s:g} s exported: whole "
         "SINS updates, an odd last increment left out)",
         f"- Sensors: {sensors}; the BDII outages of the flight's events: {outages}",
-        f"- Seeds: {run.seed_text}: {seeds}. The sensor errors are drawn by flightnav's models exactly as "
-        "`flightnav replay` draws them with these seeds, so the export is reproducible.",
+        (f"- Measured flight (imported from {a.get('source_format', '')!s}): the recorded increments and fixes are written "
+         f"as they are (no error drawn), its reference ({a.get('reference_label', '')!s}) as the truth; the navigation "
+         f"starts at {run.start_method}." if run.measured else
+         f"- Seeds: {run.seed_text}: {seeds}. The sensor errors are drawn by flightnav's models exactly as "
+         "`flightnav replay` draws them with these seeds, so the export is reproducible."),
         "- Frames and units: flightnav's are navigation East-North-Up, body Right-Forward-Up, SI "
         "(flightnav/nav/__init__.py); each file's frames and units are listed below and in docs/interop.md.",
         f"- {GRAVITY_CAVEAT}",

@@ -94,8 +94,12 @@ def write(run: SensorRun, out: Path, **_) -> list[str]:
             fx = aid.fixes
             if fx is not None and len(fx):
                 fx = fx.valid_only()
-                tr = block.reference_new()  # the rows the receiver sampled (fx.index)
-                i = fx.index
+                if run.measured:  # recorded fixes: the reference at their own times
+                    tr = run.source.reference_at(fx.t)
+                    i = slice(None)
+                else:
+                    tr = block.reference_new()  # the rows the receiver sampled (fx.index)
+                    i = fx.index
                 w("gps_time.csv", [fx.t], _T)
                 w("ref_gps.csv", _pos_vel(tr["lat_rad"][i], tr["lon_rad"][i], tr["h_m"][i], tr["v_n"][i]), _POS_FMT + [_V] * 3)
                 w("gps-0.csv", _pos_vel(fx.lat, fx.lon, fx.h, fx.v_n), _POS_FMT + [_V] * 3)
@@ -104,7 +108,7 @@ def write(run: SensorRun, out: Path, **_) -> list[str]:
     finally:
         for fh in files.values():
             fh.close()
-    imu_hz, gnss_hz = 1.0 / ts, float(run.specs.gnss.rate_hz)
+    imu_hz, gnss_hz = 1.0 / ts, run.gnss_rate_hz
     return [
         "## gnss-ins-sim files",
         "",

@@ -1,10 +1,11 @@
-"""KF-GINS (i2Nav, Wuhan University; loosely coupled GNSS/INS EKF) dataset export.
+"""KF-GINS (i2Nav, Wuhan University; loosely coupled GNSS/INS EKF) dataset export and import.
 
 Writes ``imu.txt``, ``gnss.txt``, ``truth.nav`` and a ready ``kf-gins.yaml`` (docs/interop.md has
 the column tables and the sources: KF-GINS's ``src/kf_gins.cpp``, ``src/fileio/imufileloader.h``,
 ``src/fileio/gnssfileloader.h`` and ``dataset/kf-gins.yaml``). Frames: body Forward-Right-Down,
 navigation North-East-Down, attitude as ZYX Euler angles (roll, pitch, yaw from north). Times are
-GPS seconds of week (:func:`.common.gps_time`).
+GPS seconds of week (:func:`.common.gps_time`). The import side, :func:`read` (KF-GINS files or
+their ``kf-gins.yaml`` as a measured flight), is :mod:`.kfgins_read`.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from flightnav.nav.units import DEG, DEG_H, DEG_SQRT_H
 
 from .common import SensorRun, enu_to_ned, gps_time, ned_euler_rad, rfu_to_frd, write_rows
 
-__all__ = ["FILES", "MGAL", "write", "imu_noise", "yaml_text"]
+__all__ = ["FILES", "MGAL", "write", "read", "imu_noise", "yaml_text"]
 
 #: The files of a KF-GINS export.
 FILES = ("imu.txt", "gnss.txt", "truth.nav", "kf-gins.yaml")
@@ -177,3 +178,11 @@ def write(run: SensorRun, out: Path, *, gnss_velocity: bool = False) -> list[str
 def _gnss_fmt(gnss_velocity: bool) -> list[str]:
     head = [_T_FMT, "%.12f", "%.12f", "%.6f"]
     return head + ["%.6f"] * (9 if gnss_velocity else 3)
+
+
+def read(sources, *, config=None, mapping=None, rate_hz=None):
+    """``flightnav import kf-gins``: KF-GINS files as a :class:`flightnav.app.flightfile.MeasuredLog`
+    (:func:`.kfgins_read.read`)."""
+    from .kfgins_read import read as _read
+
+    return _read(sources, config=config, mapping=mapping, rate_hz=rate_hz)

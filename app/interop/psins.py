@@ -27,7 +27,6 @@ import scipy.io
 
 from flightnav.nav.attitude import q_to_dcm
 
-from ..pipeline import initial_state
 from .common import SensorRun
 
 __all__ = ["FILE", "VARIABLES", "psins_att_rad", "avp_rows", "write"]
@@ -73,7 +72,7 @@ def write(run: SensorRun, out: Path, **_) -> list[str]:
             gps.append(np.column_stack([fx.v_n, fx.lat, fx.lon, fx.h, fx.t]))
             gps_std.append(np.column_stack([fx.sigma_vel_n, fx.sigma_pos_n]))
     s = run.source.start
-    st = initial_state(s, run.specs.initial, run.seeds["initial_errors"])
+    st = run.initial_state()
     data = {
         "imu": imu,
         "avp0": avp_rows(s["q_nb"], s["v_n"], s["lat_rad"], s["lon_rad"], s["h_m"]).reshape(9, 1),

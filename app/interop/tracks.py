@@ -78,17 +78,23 @@ class _Recorder:
 
 def navigate_tracks(run: SensorRun) -> Tracks:
     """Run the replay's pure SINS and SINS/BDII on ``run``'s flight, sensors and seeds; their tracks and the truth's."""
-    choice = dict(run.choice, baro=scenario_choice(run.flight)[0]["baro"])
-    try:
-        specs = load_specs(choice)
-    except S.SensorSpecError as exc:  # the scenario's altimeter (the other sensors were read by SensorRun)
-        raise ExportError(str(exc)) from None
-    vertical = "baro" if specs.baro is not None else "free"
-    source = FlightFileSource(run.flight, BLOCK_ROWS)
-    init = P.initial_state(source.start, specs.initial, run.seeds["initial_errors"])
-    navigators = make_navigators(ReplaySettings(vertical=vertical), specs, init, source.ts, keep_covariance=False)
+    if run.measured:  # its own stage and source (recorded sensors; no altimeter loop: the vertical runs free)
+        specs, vertical, source, stage = run.specs, "height-aid", run.source, run.stage
+        init = run.initial_state()
+        t0 = float(run.source.t0)
+    else:
+        choice = dict(run.choice, baro=scenario_choice(run.flight)[0]["baro"])
+        try:
+            specs = load_specs(choice)
+        except S.SensorSpecError as exc:  # the scenario's altimeter (the other sensors were read by SensorRun)
+            raise ExportError(str(exc)) from None
+        vertical = "baro" if specs.baro is not None else "free"
+        source = FlightFileSource(run.flight, BLOCK_ROWS)
+        init = P.initial_state(source.start, specs.initial, run.seeds["initial_errors"])
+        stage = P.SensorStage(specs, run.seeds, source.ts, outages=run.outages_s)
+        t0 = 0.0
+    navigators = make_navigators(ReplaySettings(vertical=vertical), specs, init, source.ts, keep_covariance=False, t0=t0)
     rec = _Recorder(max(1, int(round(TRACK_STEP_S / (2 * source.ts)))))
-    stage = P.SensorStage(specs, run.seeds, source.ts, outages=run.outages_s)
     try:
         P.Pipeline(stage, navigators, [rec]).run(source)
     except P.PipelineError as exc:
