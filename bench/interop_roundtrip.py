@@ -10,8 +10,8 @@ Reports, in one invocation:
   the mean over the seeds of both, their ratio (target within 10%), and the imported flights'
   NEES (9 navigation states) mean and fraction in band;
 * **speed** (``--speed``): flying the 5-hour paper flight, then exporting it and importing it
-  back in every format that does both, wall-clock seconds side by side in the same run (target:
-  each import and export faster than flying it).
+  back in every format that does both (and exporting it as PSINS and gnss-ins-sim), wall-clock
+  seconds side by side in the same run (target: each import and export faster than flying it).
 
     python bench/interop_roundtrip.py                      # flies what it needs into a temp dir
     python bench/interop_roundtrip.py --format kf-gins --seeds 10 --speed --flight paper5h.h5
@@ -32,8 +32,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("JSBSIM_DEBUG", "0")
 CLI = [sys.executable, "-m", "flightnav.app.cli"]
-#: Export format -> (the import's SOURCE inside the export directory, extra import options).
-ROUND_TRIPS = {"kf-gins": ("kf-gins.yaml", ["--config", "kf-gins.yaml"]), "csv": (None, None)}
+#: The formats flightnav both exports and imports.
+ROUND_TRIPS = ("kf-gins", "csv")
+#: The formats only exported (timed by --speed too).
+EXPORT_ONLY = ("psins", "gnss-ins-sim")
 
 
 def _run(args, cwd=ROOT) -> float:
@@ -49,8 +51,8 @@ def _fly(out: Path, minutes: float | None) -> float:
 def _import_args(fmt: str, export_dir: Path, out: Path) -> list:
     if fmt == "kf-gins":
         return ["import", "kf-gins", export_dir / "kf-gins.yaml", "--config", export_dir / "kf-gins.yaml", "-o", out, "--force"]
-    if fmt == "csv":
-        return ["import", "csv", export_dir, "--mapping", export_dir / "flightnav-mapping.toml", "-o", out, "--force"]
+    if fmt == "csv":  # the export directory carries its own mapping.toml
+        return ["import", "csv", export_dir, "-o", out, "--force"]
     raise ValueError(fmt)
 
 
@@ -90,6 +92,9 @@ def speed(flight: Path | None, tmp: Path, formats) -> dict:
         out[f"export_{fmt}_s"] = _run(["export", fmt, flight, "-o", ex, "--force"])
         out[f"import_{fmt}_s"] = _run(_import_args(fmt, ex, tmp / f"speed-{fmt}.h5"))
         print(f"  {fmt}: export {out[f'export_{fmt}_s']:.1f} s, import {out[f'import_{fmt}_s']:.1f} s", flush=True)
+    for fmt in EXPORT_ONLY:
+        out[f"export_{fmt}_s"] = _run(["export", fmt, flight, "-o", tmp / f"speed-{fmt}", "--force"])
+        print(f"  {fmt}: export {out[f'export_{fmt}_s']:.1f} s", flush=True)
     if fly_s is None:  # fly it now, in the same run, for the side-by-side figure
         out["fly_s"] = _fly(tmp / "fly-again.h5", None)
     print(f"  flying the 5-hour paper flight: {out['fly_s']:.1f} s", flush=True)

@@ -10,10 +10,14 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 @pytest.fixture(scope="session")
 def maneuvers_short_flight(tmp_path_factory):
     """The 10-minute maneuvering flight (``maneuvers-short``, every maneuver type), flown once per session."""
-    from flightnav.app.run import fly_scenario
-    from flightnav.app.scenario import load_scenario
+    from flying import fly_file
 
-    out = tmp_path_factory.mktemp("maneuvers-short") / "maneuvers-short.h5"
-    path, end, _ = fly_scenario(load_scenario("maneuvers-short"), out, progress=False, background_writer=False)
-    assert end[0] == "duration"
-    return path
+    return fly_file(tmp_path_factory, "maneuvers-short")
+
+
+@pytest.fixture(scope="session")
+def level_flight(tmp_path_factory):
+    """20 s of the ``level`` scenario, flown once per session (the export and import tests read it)."""
+    from flying import fly_file
+
+    return fly_file(tmp_path_factory, "level", 20)

@@ -75,3 +75,17 @@ def fly(seconds, fn=None, ic=PAPER_IC, aircraft="c172p", rate=200, imu_rate=None
                       duration_s=seconds, sinks=[sink], block_steps=block_steps)
     loop.run()
     return sink, loop
+
+
+def fly_file(tmp_path_factory, scenario: str, duration_s: float | None = None):
+    """Fly a shipped scenario headless (to its end, or for ``duration_s``) into a temporary flight file."""
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    if duration_s is not None:
+        sc = sc.with_overrides(duration_s=duration_s)
+    out = tmp_path_factory.mktemp(scenario) / f"{scenario}.h5"
+    path, end, _ = fly_scenario(sc, out, progress=False, background_writer=False)
+    assert end[0] == "duration"
+    return path

@@ -19,18 +19,6 @@ from flightnav.nav.attitude import q_to_dcm
 from flightnav.nav.units import DEG_H, DEG_SQRT_H
 
 
-@pytest.fixture(scope="module")
-def level_flight(tmp_path_factory):
-    from flightnav.app.run import fly_scenario
-    from flightnav.app.scenario import load_scenario
-
-    out = tmp_path_factory.mktemp("export") / "level.h5"
-    path, end, _ = fly_scenario(load_scenario("level").with_overrides(duration_s=20), out, progress=False,
-                                background_writer=False)
-    assert end[0] == "duration"
-    return path
-
-
 def _flight_arrays(path):
     """The flight's increments (whole SINS pairs), truth, seeds and IMU interval."""
     with open_flight(path) as fl:

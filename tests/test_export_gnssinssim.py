@@ -114,18 +114,6 @@ def _flight(path):
 
 
 @pytest.fixture(scope="module")
-def level_flight(tmp_path_factory):
-    from flightnav.app.run import fly_scenario
-    from flightnav.app.scenario import load_scenario
-
-    out = tmp_path_factory.mktemp("gis") / "level.h5"
-    path, end, _ = fly_scenario(load_scenario("level").with_overrides(duration_s=20), out, progress=False,
-                                background_writer=False)
-    assert end[0] == "duration"
-    return path
-
-
-@pytest.fixture(scope="module")
 def gis_dir(level_flight, tmp_path_factory):
     out = tmp_path_factory.mktemp("gis") / "g"
     export("gnss-ins-sim", level_flight, out)

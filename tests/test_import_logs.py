@@ -63,15 +63,12 @@ def one_error_line(capsys):
 
 @pytest.fixture(scope="module")
 def rec(tmp_path_factory):
+    from flying import fly_file
+
     from flightnav.app.flightfile import open_flight
     from flightnav.app.interop.common import SensorRun
-    from flightnav.app.run import fly_scenario
-    from flightnav.app.scenario import load_scenario
 
-    out = tmp_path_factory.mktemp("imp") / "m60.h5"
-    path, end, _ = fly_scenario(load_scenario("maneuvers-short").with_overrides(duration_s=60), out, progress=False,
-                                background_writer=False)
-    assert end[0] == "duration"
+    path = fly_file(tmp_path_factory, "maneuvers-short", 60)
     t, dth, dv, fixes = [], [], [], []
     with SensorRun(path) as run:
         for block, aid in run.blocks():

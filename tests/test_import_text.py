@@ -394,18 +394,6 @@ def test_the_command_itself_prints_no_traceback_for_a_bad_log(golden, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def level_flight(tmp_path_factory):
-    from flightnav.app.run import fly_scenario
-    from flightnav.app.scenario import load_scenario
-
-    out = tmp_path_factory.mktemp("import") / "level.h5"
-    path, end, _ = fly_scenario(load_scenario("level").with_overrides(duration_s=20), out, progress=False,
-                                background_writer=False)
-    assert end[0] == "duration"
-    return path
-
-
-@pytest.fixture(scope="module")
 def source_data(level_flight):
     """What the exports are made from: the sensor stage's measurements (as replay draws them) and the truth."""
     t, dth, dv, fixes, ref = [], [], [], [], []

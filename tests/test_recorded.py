@@ -20,14 +20,9 @@ from flightnav.app.replay import ReplaySettings, replay
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    from flightnav.app.run import fly_scenario
-    from flightnav.app.scenario import load_scenario
+    from flying import fly_file
 
-    out = tmp_path_factory.mktemp("recorded") / "maneuvers.h5"
-    path, end, _ = fly_scenario(load_scenario("maneuvers-short").with_overrides(duration_s=400), out, progress=False,
-                                background_writer=False)
-    assert end[0] == "duration"
-    return path
+    return fly_file(tmp_path_factory, "maneuvers-short", 400)
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +166,55 @@ def test_irregular_timing_replays_without_a_jump_in_error(log3, tmp_path, jitter
         assert np.abs(np.diff(d, axis=0)).max() < 0.05, name  # metres per second of flight
         assert np.abs(eb.dv_enu_m_s[:k] - ea.dv_enu_m_s[:k]).max() < 0.05, name
     assert _hrms(res) == pytest.approx(_hrms(regular), rel=0.05)
+
+
+def _cli(capsys, *args):
+    code, out, err = _main(capsys, *args)
+    assert code == 0, err
+    return out
+
+
+@pytest.mark.parametrize("fmt", ["kf-gins", "csv"])
+def test_export_import_replays_as_the_direct_replay(flight, tmp_path, capsys, fmt):
+    """A simulated flight exported with paper-grade errors (seed i), imported back and replayed
+    with the same initial errors gives the direct replay's accuracy: the text files hold the
+    measurements to their print precision, so the numbers agree far inside the 10% the issue
+    asks over seeds (bench/interop_roundtrip.py measures 10 seeds on an hour of the paper flight)."""
+    for seed in (1, 2):
+        ex = tmp_path / f"{fmt}-{seed}"
+        _cli(capsys, "export", fmt, flight, "-o", ex, "--seed", seed, *(["--gnss-velocity"] if fmt == "kf-gins" else []))
+        m = tmp_path / f"{fmt}-{seed}.h5"
+        src = [ex / "kf-gins.yaml", "--config", ex / "kf-gins.yaml"] if fmt == "kf-gins" else [ex]
+        _cli(capsys, "import", fmt, *src, "-o", m)
+        st = dict(initial_errors="default", seed=seed, vertical="height-aid")
+        direct = replay(flight, ReplaySettings(**st), warn=None)
+        imported = replay(m, ReplaySettings(imu=None if fmt == "kf-gins" else "paper", **st), warn=None)
+        assert _hrms(imported) == pytest.approx(_hrms(direct), rel=0.01), (fmt, seed)
+        nees = imported.summary["sins_bdii"]["nees"]
+        assert nees["dof"] == 9 and 0.3 * 9 < nees["mean"] < 2.0 * 9
+
+
+def test_a_measured_flight_exports_as_recorded_and_imports_back(log3, tmp_path, capsys):
+    """Measured flight -> kf-gins text -> measured flight: the same increments, fixes and reference
+    (to text precision), in the flight's own GPS time."""
+    from flightnav.app.flightfile import ImuRecord
+
+    log = MeasuredLog(ImuRecord(400000.0 + log3.imu.t_s, log3.imu.dtheta_b, log3.imu.dv_b, log3.imu.rate_hz),
+                      type(log3.gnss)(400000.0 + log3.gnss.t_s, *(getattr(log3.gnss, k) for k in
+                                                                  ("lat_rad", "lon_rad", "h_m", "v_n", "sigma_pos_n", "sigma_vel_n"))),
+                      reference=type(log3.reference)(400000.0 + log3.reference.t_s, *(getattr(log3.reference, k) for k in
+                                                     ("lat_rad", "lon_rad", "h_m", "v_n", "q_nb", "label"))),
+                      source_format="test", time_system="GPS seconds of week", gps_week=2400)
+    a = write_measured(tmp_path / "a.h5", log)
+    _cli(capsys, "export", "kf-gins", a, "-o", tmp_path / "kg", "--imu", "paper", "--gnss-velocity")
+    assert (tmp_path / "kg" / "imu.txt").read_text().split()[0].startswith("40000")  # its own seconds of week
+    _cli(capsys, "import", "kf-gins", tmp_path / "kg", "-o", tmp_path / "b.h5")
+    with open_flight(a) as fa, open_flight(tmp_path / "b.h5") as fb:
+        n = min(fa.shape("imu/time_s")[0], fb.shape("imu/time_s")[0])
+        assert n >= fa.shape("imu/time_s")[0] - 2
+        for k in ("dtheta_b", "dv_b"):
+            x, y = fa.read(f"imu/{k}", 0, n), fb.read(f"imu/{k}", 0, n)
+            assert np.allclose(y, x, rtol=1e-11, atol=1e-18), k
+        assert np.allclose(fb["gnss/lat_rad"], fa["gnss/lat_rad"], atol=1e-12)
+        assert fb.attrs["gps_week"] == 2400
+        assert fb.attrs["source_time_origin_s"] == pytest.approx(fa.attrs["source_time_origin_s"], abs=1e-6)

@@ -372,14 +372,49 @@ def _reference(v: dict, grp: dict, ck: Checker) -> ReferenceRecord:
                            v_n=_nav_to_enu(v["velocity"], c["velocity"].frame), q_nb=q, label=grp["label"])
 
 
+#: The mapping a ``flightnav export csv`` directory carries (the worked example of docs/interop.md).
+MAPPING_NAME = "mapping.toml"
+FLIGHTNAV_MAPPING = """# flightnav's own csv export, read back (docs/interop.md)
+[imu]
+file = "imu.csv"
+frame = "RFU"
+time = { column = "time_s", unit = "s" }
+dtheta = { columns = ["dtheta_b_r_rad", "dtheta_b_f_rad", "dtheta_b_u_rad"], unit = "rad" }
+dv = { columns = ["dv_b_r_m_s", "dv_b_f_m_s", "dv_b_u_m_s"], unit = "m/s" }
+
+[gnss]
+file = "gnss.csv"
+time = { column = "time_s", unit = "s" }
+lat = { column = "lat_deg", unit = "deg" }
+lon = { column = "lon_deg", unit = "deg" }
+h = { column = "h_m", unit = "m" }
+velocity = { columns = ["v_e_m_s", "v_n_m_s", "v_u_m_s"], unit = "m/s", frame = "ENU" }
+sigma_pos = { columns = ["sigma_pos_e_m", "sigma_pos_n_m", "sigma_pos_u_m"], unit = "m", frame = "ENU" }
+sigma_vel = { columns = ["sigma_vel_e_m_s", "sigma_vel_n_m_s", "sigma_vel_u_m_s"], unit = "m/s", frame = "ENU" }
+
+[reference]
+file = "truth.csv"
+label = "truth (flightnav simulation)"
+time = { column = "time_s", unit = "s" }
+lat = { column = "lat_deg", unit = "deg" }
+lon = { column = "lon_deg", unit = "deg" }
+h = { column = "h_m", unit = "m" }
+velocity = { columns = ["v_e_m_s", "v_n_m_s", "v_u_m_s"], unit = "m/s", frame = "ENU" }
+attitude = { kind = "quaternion", columns = ["q_nb_w", "q_nb_x", "q_nb_y", "q_nb_z"], frame = "enu-rfu" }
+"""
+
+
 def read(sources, *, config=None, mapping=None, rate_hz=None) -> MeasuredLog:
     """Read CSV files through a mapping (module docstring) as a :class:`MeasuredLog`.
 
     Raises :class:`LogError` (one line naming the file or the mapping key, the problem and the fix).
     """
-    if mapping is None:
-        raise LogError("csv needs --mapping MAP.toml: which column is what, its unit and frame (docs/interop.md "
-                       "has the keys and an example)")
+    if mapping is None:  # a directory written by `flightnav export csv` carries its own mapping
+        own = [Path(s) / MAPPING_NAME for s in sources if Path(s).is_dir() and (Path(s) / MAPPING_NAME).is_file()]
+        if len(own) != 1:
+            raise LogError("csv needs --mapping MAP.toml: which column is what, its unit and frame (docs/interop.md "
+                           f"has the keys and an example; a flightnav csv export directory has its own {MAPPING_NAME})")
+        mapping = own[0]
     if config is not None:
         raise LogError("--config is for kf-gins; csv takes --mapping MAP.toml")
     mapping = Path(mapping)

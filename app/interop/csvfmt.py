@@ -60,8 +60,12 @@ def write(run: SensorRun, out: Path, **_) -> list[str]:
         for fh in files.values():
             fh.close()
     fl = run.flight
-    with _open(out, "pilot.csv") as fh:
-        write_rows(fh, [fl.dataset("pilot/time_s"), fl.dataset("pilot/controls")], _FMT, ",")
+    from .csv_read import FLIGHTNAV_MAPPING, MAPPING_NAME
+
+    (out / MAPPING_NAME).write_text(FLIGHTNAV_MAPPING, encoding="utf-8")  # `flightnav import csv DIR` reads it back
+    with _open(out, "pilot.csv") as fh:  # (a measured flight has no pilot: the header alone)
+        if fl.has("pilot"):
+            write_rows(fh, [fl.dataset("pilot/time_s"), fl.dataset("pilot/controls")], _FMT, ",")
     with _open(out, "events.csv") as fh:
         w = csv.writer(fh, lineterminator="\n")
         for t, kind, detail in fl.events:
@@ -78,6 +82,7 @@ def write(run: SensorRun, out: Path, **_) -> list[str]:
         "- `gnss.csv`: the receiver's valid fixes (outage epochs left out) with their 1-sigma per ENU axis.",
         "- `pilot.csv`: the pilot's normalized controls (roll, pitch, rudder in [-1, 1], throttle in [0, 1]).",
         "- `events.csv`: the flight's events (time, kind, detail; quoted where needed).",
+        "- `mapping.toml`: the mapping `flightnav import csv` reads these files with (`flightnav import csv DIR -o F.h5`).",
     ]
 
 

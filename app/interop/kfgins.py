@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from flightnav.nav.errorstate import P0_FLOOR, sensor_state_model
-from flightnav.nav.sensors import draw_initial_errors
+from flightnav.nav.sensors import draw_initial_errors, load_initial_spec
 from flightnav.nav.units import DEG, DEG_H, DEG_SQRT_H
 
-from .common import SensorRun, enu_to_ned, gps_time, ned_euler_rad, rfu_to_frd, write_rows
+from .common import SECONDS_PER_WEEK, GpsTime, SensorRun, enu_to_ned, gps_time, ned_euler_rad, rfu_to_frd, write_rows
 
 __all__ = ["FILES", "MGAL", "write", "read", "imu_noise", "yaml_text"]
 
@@ -97,6 +97,13 @@ def write(run: SensorRun, out: Path, *, gnss_velocity: bool = False) -> list[str
     """Write the KF-GINS files of ``run`` into ``out``; returns the README lines that describe them."""
     gt = gps_time(run.attrs.get("created_utc"), run.source.duration_s)
     sow0 = float(gt.sow0_s)
+    a = run.attrs
+    if run.measured and int(a.get("gps_week", -1)) >= 0 and "GPS" in str(a.get("source_time_system", "")):
+        # a measured flight in GPS time (an imported KF-GINS dataset): back to its own week and seconds
+        origin = float(a["source_time_origin_s"])
+        if 0.0 <= origin and origin + run.source.duration_s < SECONDS_PER_WEEK:
+            gt = GpsTime(int(a["gps_week"]), origin, f"the measured flight's own GPS time ({a['source_time_system']})")
+            sow0 = origin
     first = last = None  # first and last IMU rows' (time, truth row index)
     start = None
     with open(out / "imu.txt", "w") as f_imu, open(out / "gnss.txt", "w") as f_gnss, open(out / "truth.nav", "w") as f_nav:
@@ -125,8 +132,8 @@ def write(run: SensorRun, out: Path, *, gnss_velocity: bool = False) -> list[str
     noise, why = imu_noise(run.specs.imu)
     init = run.specs.initial
     lat0, lon0, h0 = (float(start[k]) for k in ("lat_rad", "lon_rad", "h_m"))
-    st = draw_initial_errors(init, run.seeds["initial_errors"]).apply(lat0, lon0, h0, np.asarray(start["v_n"]),
-                                                                      np.asarray(start["q_nb"]))
+    st = draw_initial_errors(load_initial_spec("none") if run.measured else init, run.seeds.get("initial_errors", 0)).apply(
+        lat0, lon0, h0, np.asarray(start["v_n"]), np.asarray(start["q_nb"]))  # (a measured flight: the reference, as it is)
     # the initial sigmas flightnav's own filter starts from (nav.errorstate.P0): root mean square of the
     # fixed and random parts, never below P0_FLOOR (a fixed preset has no random part, and KF-GINS must
     # not start from a zero covariance)
