@@ -14,13 +14,14 @@ The notebook API (docs/api.md), thin wrappers over the command's own functions::
     result = flightnav.replay(path, imu="paper", gnss="paper", outages=[(300, 360)])
     result.summary["sins_bdii"]                          # the JSON summary's numbers
     flightnav.error_columns(result, "sins_bdii")         # 1-D arrays by name: pandas.DataFrame(...)
+    log = flightnav.import_log("kf-gins", ["dataset/kf-gins.yaml"], "car.h5")   # a real log in
 
 Importing flightnav is cheap: JSBSim, numba, h5py and rerun are imported by the call that needs them.
 """
 
 from __future__ import annotations
 
-__all__ = ["error_columns", "fly_scenario", "open_flight", "replay"]
+__all__ = ["error_columns", "fly_scenario", "import_log", "open_flight", "replay"]
 
 
 def open_flight(path):
@@ -70,6 +71,36 @@ def fly_scenario(scenario, output, *, duration_s: float | None = None, seed: int
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; choose another name or pass overwrite=True")
     path, _end, _stats = _fly(sc, out, progress=progress, overwrite=overwrite)
+    return path
+
+
+def import_log(fmt: str, sources, output, *, config=None, mapping=None, imu_rate_hz: float | None = None,
+               overwrite: bool = False):
+    """Import a recorded log as a measured flight file (as ``flightnav import``); return its path.
+
+    Parameters
+    ----------
+    fmt : str
+        ``"kf-gins"``, ``"navego"``, ``"ulog"`` or ``"csv"`` (docs/interop.md has each format's columns).
+    sources : list of path
+        The log's files (or a directory holding them).
+    output : path
+        The measured flight file to write (``.h5``, format version 2); :func:`replay` reads it.
+    config, mapping, imu_rate_hz : optional
+        ``--config`` (a KF-GINS YAML), ``--mapping`` (the csv TOML mapping), ``--imu-rate``.
+    overwrite : bool
+        Replace an existing ``output`` (``--force``).
+
+    Raises
+    ------
+    LogError
+        A log that cannot be imported (one-line message naming the file and the fix).
+    """
+    from flightnav.app.interop.importers import import_log as _import
+
+    if isinstance(sources, (str, bytes)) or hasattr(sources, "__fspath__"):
+        sources = [sources]
+    path, _log = _import(fmt, list(sources), output, config=config, mapping=mapping, rate_hz=imu_rate_hz, force=overwrite)
     return path
 
 
