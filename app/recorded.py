@@ -79,8 +79,7 @@ def _imu_spec(flight, imu):
 
 
 def _start_from_reference(src: MeasuredFlightSource, flight) -> tuple[float, dict]:
-    t_ref = src._ref_t
-    t0 = max(0.0, float(t_ref[0]))
+    t0 = max(0.0, float(src.reference_t0))
     ref = src.reference_at(np.array([t0]))
     start = {k: ref[k][0] for k in ("lat_rad", "lon_rad", "h_m", "v_n", "q_nb")}
     if not np.all(np.isfinite(np.concatenate([np.ravel(v) for v in start.values()]))):
@@ -88,11 +87,11 @@ def _start_from_reference(src: MeasuredFlightSource, flight) -> tuple[float, dic
     return t0, start
 
 
-def _align(flight, fixes, ts: float):
+def _align(flight, fixes):
     from flightnav.nav.align import AlignmentError, coarse_align
 
     if fixes is None or not np.any(fixes.valid):
-        raise RecordedError(f"{flight.path}: has neither a reference nor GNSS fixes, so the initial state is unknown; "
+        raise RecordedError(f"{flight.path}: has no valid GNSS fix and no reference, so the initial state is unknown; "
                             "import the log with its GNSS (or a reference)")
     t_end = float(fixes.t[fixes.valid][0]) + ALIGN_WINDOW_S
     t_imu = flight.read("imu/time_s")
@@ -164,7 +163,7 @@ def prepare(flight, settings, note) -> RecordedSetup:
             init_seed = derive_seeds(0 if settings.seed is None else int(settings.seed))["initial_errors"]
             method += f", with initial errors '{init_name}' drawn (seed {init_seed})"
     else:
-        a = _align(flight, probe.fixes, probe.ts)
+        a = _align(flight, probe.fixes)
         t0 = float(a.t_s)
         start = {"lat_rad": a.lat, "lon_rad": a.lon, "h_m": a.h, "v_n": np.asarray(a.v_n, float), "q_nb": np.asarray(a.q_nb, float)}
         method = f"coarse alignment at {t0:g} s: {a.method}"

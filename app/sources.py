@@ -200,6 +200,11 @@ class MeasuredFlightSource:
     def duration_s(self) -> float:
         return float(self.n_imu * self.ts)
 
+    @property
+    def reference_t0(self) -> float | None:
+        """Time of the reference's first sample, s (None without a reference)."""
+        return float(self._ref_t[0]) if self.has_reference else None
+
     def _read_fixes(self, fix_sigmas):
         from flightnav.nav import sensors as S
 
