@@ -104,7 +104,7 @@ def import_log(fmt: str, sources, output, *, config=None, mapping=None, imu_rate
     return path
 
 
-def replay(flight, *, progress: bool = False, **settings):
+def replay(flight, *, progress: bool = False, executor=None, **settings):
     """Replay a flight file through the pure SINS and the SINS/BDII filter (as ``flightnav replay``).
 
     Parameters
@@ -113,6 +113,9 @@ def replay(flight, *, progress: bool = False, **settings):
         A flight file.
     progress : bool
         Show the progress bar on stderr.
+    executor : str or concurrent.futures.Executor, optional
+        Where the Monte Carlo runs execute: ``"local"`` (default, ``workers`` processes),
+        ``"dask://HOST:PORT"`` (a Dask scheduler, docs/cluster.md) or an executor of yours.
     **settings
         The fields of :class:`flightnav.app.replay.ReplaySettings`, named as the command's
         options: ``imu``, ``gnss``, ``baro``, ``initial_errors`` (preset names or TOML files),
@@ -145,7 +148,7 @@ def replay(flight, *, progress: bool = False, **settings):
     settings.setdefault("workers", min(int(settings.get("runs", 1)), os.cpu_count() or 1))
     bar = ProgressBar(what="replay", enabled=progress)
     try:
-        return _replay(flight, ReplaySettings(**settings), progress=bar.update)
+        return _replay(flight, ReplaySettings(**settings), progress=bar.update, executor=executor)
     finally:
         bar.done()
 

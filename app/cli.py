@@ -110,7 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--outage", action="append", type=_interval, default=[], metavar="START:END",
                     help="BDII outage from START to END s of flight (repeatable)")
     rp.add_argument("--runs", type=_count, default=1, metavar="N", help="Monte Carlo runs (run 0: the flight's seeds; run i: seed + i)")
-    rp.add_argument("--workers", type=_count, default=None, metavar="K", help="worker processes for the runs (default: the CPU count, at most N)")
+    rp.add_argument("--workers", type=_count, default=None, metavar="K",
+                    help="with --executor local: worker processes for the runs (default: the CPU count, at most N)")
+    rp.add_argument("--executor", default="local", metavar="local|dask://HOST:PORT",
+                    help="where the runs execute: local (a process pool here, default) or a Dask scheduler (docs/cluster.md)")
     rp.add_argument("--sensor-states", default="markov", choices=("markov", "random-constant"),
                     help="the filter's gyro/accelerometer error states (default markov)")
     rp.add_argument("--open-loop", action="store_true", help="open-loop (feed-forward) filter instead of closed-loop feedback")
@@ -295,9 +298,17 @@ def _is_measured(path: Path) -> bool:
 def _cmd_replay(args) -> int:
     import shlex
 
+    from .executors import ExecutorError, parse_spec
     from .progress import ProgressBar
     from .replay import ReplayError, ReplaySettings, format_line, replay, write_report, write_summary
 
+    try:
+        kind, _ = parse_spec(args.executor)
+    except ExecutorError as e:
+        raise UserError(str(e)) from None
+    if kind != "local" and args.workers is not None:
+        raise UserError(f"--workers {args.workers} sizes the local pool; with --executor {args.executor} the cluster's "
+                        "workers run the runs: leave --workers out (start more with 'dask worker ... --nworkers K')")
     if args.summary is not None and args.summary.suffix != ".json":
         raise UserError(f"--summary {args.summary}: use a .json file name")
     if args.summary is not None:
@@ -333,7 +344,7 @@ def _cmd_replay(args) -> int:
     bar = ProgressBar(enabled=not args.quiet, what="replay")
     try:
         try:
-            result = replay(args.flight, settings, progress=bar.update)
+            result = replay(args.flight, settings, progress=bar.update, executor=args.executor)
         finally:
             bar.done()
     except ReplayError as e:

@@ -50,7 +50,7 @@ class ErrorStat:
 
     def add(self, x: np.ndarray) -> None:
         if x.size:
-            self.sumsq += float(np.dot(x, x))
+            self.sumsq += float(np.sum(x * x))  # not np.dot: BLAS splits long dots over its threads (last bits differ)
             self.count += int(x.size)
             self.max = max(self.max, float(np.max(np.abs(x))))
             self.final = float(x[-1])

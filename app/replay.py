@@ -20,11 +20,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import multiprocessing
 import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -266,11 +265,15 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
         A finished flight file (``app.flightfile``).
     settings : ReplaySettings
     progress : callable, optional
-        Called as ``progress(done_s, total_s)`` (seconds of flight, summed over the runs).
-    executor : concurrent.futures.Executor, optional
-        Runs the Monte Carlo runs (default: a ``ProcessPoolExecutor`` of
-        ``settings.workers`` processes when there are several runs; in this process
-        otherwise). Any executor works: the per-run work is :func:`run_one`.
+        Called as ``progress(done_s, total_s)`` (seconds of flight, summed over the runs; with
+        several runs, once as each run finishes).
+    executor : concurrent.futures.Executor or str, optional
+        Runs the Monte Carlo runs: any executor (the per-run work is :func:`run_one`; it is left
+        running), or ``"local"`` / ``"dask://HOST:PORT"`` (:func:`app.executors.make_executor`,
+        made and shut down here). Default (None or ``"local"``): a process pool of
+        ``settings.workers`` processes when there are several runs, this process otherwise.
+        Results are taken as runs finish; a run that raises is a warning naming its seed and
+        the others still count (``runs_ok``, ``runs_failed`` in the summary).
     warn : callable or None
         Called with each warning (one line) as it arises: the flight's scenario text cannot be
         read (default sensors used), an ``--outage`` past the flight's end. Default: printed
@@ -284,7 +287,8 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
     Raises
     ------
     ReplayError
-        Bad options, sensor files or flight file (one-line message).
+        Bad options, sensor files or flight file, an executor that cannot be made, or every
+        run failed (one-line message).
     """
     from .flightfile import FlightFileError, open_flight
 
@@ -383,28 +387,71 @@ def replay(flight_path, settings: ReplaySettings, progress=None, executor=None, 
         settings_out["filter_sensor_states"] = settings.sensor_model
         settings_out["filter_feedback"] = "closed loop" if settings.feedback else "open loop"
     results: list[RunResult | None] = [None] * len(seeds)
-    if len(seeds) == 1 and executor is None:
+    failed: list[dict] = []
+    if len(seeds) == 1 and (executor is None or executor == "local"):
         results[0] = run_one(flight_path, settings, choice, seeds[0], progress=progress)
     else:
-        own = executor is None
-        # "spawn", not fork: the parent has threads (numba, the IMU noise pool, h5py) that a
-        # forked child would inherit locked
-        ex = executor or ProcessPoolExecutor(max_workers=settings.workers, mp_context=multiprocessing.get_context("spawn"))
-        try:
-            futs = {ex.submit(run_one, str(flight_path), settings, choice, sd): i for i, sd in enumerate(seeds)}
-            done_runs = 0
-            for fut in as_completed(futs):
-                results[futs[fut]] = fut.result()
-                done_runs += 1
-                if progress is not None:
-                    progress(float(done_runs), float(len(seeds)))
-        finally:
-            if own:
-                ex.shutdown(cancel_futures=True)
-    results = [r for r in results if r is not None]
-    out = _assemble(results, settings, settings_out, t_start)
+        failed = _run_all(flight_path, settings, choice, seeds, results, executor, progress, t_last, note)
+    index = [i for i, r in enumerate(results) if r is not None]
+    out = _assemble([results[i] for i in index], settings, settings_out, t_start, index=index, failed=failed)
     out.summary["warnings"] = warnings
     return out
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception as one line (its type named unless it is a ReplayError, whose text says it all)."""
+    text = str(exc).strip()
+    line = text.splitlines()[0] if text else ""
+    return line if isinstance(exc, ReplayError) and line else f"{type(exc).__name__}: {line}" if line else type(exc).__name__
+
+
+def _run_all(flight_path, settings: ReplaySettings, choice: dict, seeds: list, results: list, executor, progress,
+             run_s: float, note) -> list[dict]:
+    """Submit every run to the executor, fill ``results`` as they finish; the failed runs.
+
+    ``run_s``: seconds of flight of one run (the progress counts runs in seconds of flight).
+    Raises ReplayError if the executor cannot be made or every run failed.
+    """
+    from .executors import ExecutorError, make_executor
+
+    # the runs get the sensor specs themselves, not preset names or TOML paths: a worker on
+    # another machine needs no sensor file (nav.sensors' loaders pass a spec through)
+    specs = _load_specs(choice)
+    choice = {"imu": specs.imu, "gnss": "off" if specs.gnss is None else specs.gnss,
+              "baro": "off" if specs.baro is None else specs.baro, "initial_errors": specs.initial}
+    try:
+        ex, own = make_executor("local" if executor is None else executor, settings.workers)
+    except ExecutorError as exc:
+        raise ReplayError(str(exc)) from None
+    failed: list[dict] = []
+    first_exc = None
+    try:
+        try:  # a cluster's workers must read the flight at its path (app.executors)
+            path = ex.check_flight(flight_path) if hasattr(ex, "check_flight") else str(Path(flight_path).resolve())
+        except ExecutorError as exc:
+            raise ReplayError(str(exc)) from None
+        futs = {ex.submit(run_one, path, settings, choice, sd): i for i, sd in enumerate(seeds)}
+        total_s = run_s * len(seeds)
+        if progress is not None:
+            progress(0.0, total_s)
+        for done, fut in enumerate(as_completed(futs), start=1):
+            i = futs[fut]
+            try:
+                results[i] = fut.result()
+            except Exception as exc:  # one run's failure: reported with its seed, the others still count
+                first_exc = first_exc or exc
+                failed.append({"run": i, "seed": seeds[i][0], "error": _one_line(exc)})
+                note(f"run {i} (seed {seeds[i][0]}) failed: {failed[-1]['error']}; the summary combines the other runs")
+            if progress is not None:
+                progress(run_s * done, total_s)
+    finally:
+        if own:
+            ex.shutdown(cancel_futures=True)
+    failed.sort(key=lambda f: f["run"])
+    if len(failed) == len(seeds):
+        f = failed[0]
+        raise ReplayError(f"all {len(seeds)} runs failed; run {f['run']} (seed {f['seed']}): {f['error']}") from first_exc
+    return failed
 
 
 def run_one(flight_path, settings: ReplaySettings, choice: dict, seed: tuple, progress=None) -> RunResult:
@@ -486,19 +533,25 @@ def _nees_summary(runs: list[RunResult]) -> tuple[dict | None, dict | None]:
     return summary, curves
 
 
-def _assemble(runs: list[RunResult], settings: ReplaySettings, settings_out: dict, t_start: float) -> ReplayResult:
+def _assemble(runs: list[RunResult], settings: ReplaySettings, settings_out: dict, t_start: float, *,
+              index: list[int] | None = None, failed: list[dict] = ()) -> ReplayResult:
+    """The summary of the runs that made it (``index``: their run numbers; ``failed``: the others)."""
     r0 = runs[0]
     n = r0.n_pairs or r0.stats["sins"][KEYS[0]].count
+    index = list(range(len(runs))) if index is None else index
+    several = len(runs) + len(failed) > 1
     summary = {
         "format": "flightnav-replay-summary",
         "version": 1,
         "runs": len(runs),
+        "runs_ok": len(runs),
+        "runs_failed": list(failed),
         "sins_updates": int(n),
-        "seeds": [{"run": i, "master": r.seed_label, **r.seeds} for i, r in enumerate(runs)] if len(runs) > 1 else r0.seeds,
+        "seeds": [{"run": i, "master": r.seed_label, **r.seeds} for i, r in zip(index, runs, strict=True)] if several else r0.seeds,
         "sins": {k: combine([r.stats["sins"][k] for r in runs]) for k in KEYS},
     }
     ts = 1.0 / settings_out["imu_rate_hz"]
-    summary = {**{k: summary[k] for k in ("format", "version", "runs")}, "duration_s": float(n * 2 * ts),
+    summary = {**{k: summary[k] for k in ("format", "version", "runs", "runs_ok", "runs_failed")}, "duration_s": float(n * 2 * ts),
                **{k: summary[k] for k in ("sins_updates", "seeds", "sins")}}
     curves = None
     if settings.filter == "sins-bdii":
@@ -669,6 +722,8 @@ def format_line(result: ReplayResult) -> str:
     """The one-line result printed at the end of ``flightnav replay``."""
     sm = result.summary
     runs = f"{sm['runs']} runs, " if sm["runs"] > 1 else ""
+    if sm.get("runs_failed"):
+        runs = f"{sm['runs']} runs ({len(sm['runs_failed'])} failed, left out), "
 
     def part(name, s):
         h = s["horizontal_position_error_m"]
