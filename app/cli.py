@@ -435,7 +435,7 @@ def _cmd_import(args) -> int:
     except LogError as e:
         raise UserError(str(e)) from None
     print(f"flightnav: imported {', '.join(str(s) for s in args.source)} ({args.format}) into {path}")
-    for line in summary_lines(path, log):
+    for line in summary_lines(log):
         print(f"  {line}")
     return 0
 

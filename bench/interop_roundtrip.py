@@ -104,7 +104,7 @@ def speed(flight: Path | None, tmp: Path, formats) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--format", action="append", choices=sorted(ROUND_TRIPS), help="formats (default: all that round-trip)")
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=10, help="seeds of the accuracy runs (0: speed only)")
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--accuracy-flight", type=Path, help="the flight for the accuracy runs (default: fly --minutes of paper)")
     ap.add_argument("--speed", action="store_true", help="also time export and import of the 5-hour paper flight")
@@ -116,10 +116,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp_s:
         tmp = Path(tmp_s)
         flight = args.accuracy_flight
-        if flight is None:
+        if flight is None and args.seeds > 0:
             flight = tmp / "paper-part.h5"
             _fly(flight, args.minutes)
-        for fmt in formats:
+        for fmt in formats if args.seeds > 0 else ():
             print(f"{fmt}: {args.seeds} seeds on {flight.name}", flush=True)
             results[fmt] = accuracy(fmt, flight, args.seeds, tmp)
             r = results[fmt]

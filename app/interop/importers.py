@@ -69,7 +69,7 @@ def import_log(fmt: str, sources, out, *, config=None, mapping=None, rate_hz=Non
     return path, log
 
 
-def summary_lines(path, log) -> list[str]:
+def summary_lines(log) -> list[str]:
     """What was imported, a line per record (for the command's output)."""
     imu = log.imu
     n = len(imu.t_s)
