@@ -175,6 +175,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the IMU's nominal rate (default: from the median sample interval)")
     im.add_argument("--force", action="store_true", help="replace FLIGHT.h5 if it exists")
 
+    st = sub.add_parser("study", help="run a parameter study (a grid of replays) and write its table and figures")
+    st.add_argument("study", metavar="STUDY", help="a study TOML file, or the name of a shipped one (docs/study.md)")
+    st.add_argument("-o", "--output", type=Path, metavar="DIR", help="output folder (default: studies/NAME); run again to resume")
+    st.add_argument("--executor", default="local", metavar="local|dask://HOST:PORT",
+                    help="where the runs execute: local (a process pool here, default) or a Dask scheduler (docs/cluster.md)")
+    st.add_argument("--workers", type=_count, default=None, metavar="K",
+                    help="with --executor local: worker processes (default: the CPU count, at most the runs)")
+    st.add_argument("--cache", type=Path, metavar="DIR", help="where scenario flights are flown on first use (default: DIR/flights)")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
+
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return p
 
@@ -440,6 +450,56 @@ def _cmd_import(args) -> int:
     return 0
 
 
+def _cmd_study(args) -> int:
+    from .executors import ExecutorError, parse_spec
+    from .progress import ProgressBar
+    from .study import StudyError, load_study, run_study, summary_table
+
+    try:
+        kind, _ = parse_spec(args.executor)
+    except ExecutorError as e:
+        raise UserError(str(e)) from None
+    if kind != "local" and args.workers is not None:
+        raise UserError(f"--workers {args.workers} sizes the local pool; with --executor {args.executor} the cluster's "
+                        "workers run the runs: leave --workers out (start more with 'dask worker ... --nworkers K')")
+    try:
+        study = load_study(args.study)
+    except StudyError as e:
+        raise UserError(str(e)) from None
+    out = args.output or Path("studies") / study.name
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--output {out}: exists and is not a directory; name a directory")
+    n_runs = len(study.runs)
+    workers = args.workers or max(1, min(n_runs, os.cpu_count() or 1))
+    bar = ProgressBar(enabled=not args.quiet, what="study")
+    try:
+        try:
+            outcome = run_study(study, out, executor=args.executor, workers=workers, cache=args.cache,
+                                progress=bar.update, log=lambda m: sys.stderr.write(f"flightnav: {m}\n"))
+        finally:
+            bar.done()
+    except StudyError as e:
+        raise UserError(str(e)) from None
+    except KeyboardInterrupt:
+        sys.stderr.write(f"flightnav: interrupted: the runs done are in {out / 'runs.csv'}; "
+                         "run the same command again to resume\n")
+        return 130
+    print(f"flightnav: study {study.name}: {len(outcome.rows)} of {n_runs} runs in the table "
+          f"({outcome.resumed} resumed, {outcome.ran} run now, {len(outcome.failed)} failed)")
+    for r in summary_table(outcome.rows):
+        if r["outage_length_s"] is not None and r["outage_end_horizontal_error_m"] is not None:
+            print(f"flightnav:   {r['imu']}, {r['outage_length_s']:g} s outage: horizontal error at its end "
+                  f"{r['outage_end_horizontal_error_m']:.1f} m (filter 3-sigma {r['outage_end_3sigma_m']:.1f} m), "
+                  f"median of {r['runs']} runs")
+    print(f"flightnav: table {outcome.csv}" + (f" and {outcome.parquet}" if outcome.parquet else ""))
+    for f in outcome.figures:
+        print(f"flightnav: figure {f}")
+    if outcome.failed:
+        raise UserError(f"{len(outcome.failed)} run(s) failed (first: cell {outcome.failed[0]['cell']} seed "
+                        f"{outcome.failed[0]['seed']}: {outcome.failed[0]['error']}); run the same command again to retry them")
+    return 0
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import list_scenarios, load_scenario
 
@@ -469,9 +529,9 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_USAGE
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios,
-               "fly": _cmd_fly, "export": _cmd_export, "import": _cmd_import}[args.command]
+               "fly": _cmd_fly, "export": _cmd_export, "import": _cmd_import, "study": _cmd_study}[args.command]
     try:
-        if args.command in ("run", "replay", "fly", "export", "import"):  # a line on stderr if numba compiles (app.compilenote)
+        if args.command in ("run", "replay", "fly", "export", "import", "study"):  # a line on stderr if numba compiles (app.compilenote)
             from .compilenote import first_compile_note
 
             with first_compile_note(args.command):
