@@ -15,7 +15,7 @@ import uuid
 
 #: Rough time the first run of a command spends compiling the kernels it calls, s, on 2 cores
 #: (``bench/first_run.py``; a loaded machine takes longer).
-COMPILE_ESTIMATE_S = {"run": 4, "replay": 6, "fly": 7, "export": 4, "import": 4}
+COMPILE_ESTIMATE_S = {"run": 4, "replay": 14, "fly": 15, "export": 6, "import": 4, "study": 14}
 #: Environment variable that arms the note in the worker processes a command spawns
 #: (``replay --runs N``): ``SECONDS:TOKEN``; whichever process compiles first creates the
 #: file TOKEN and prints the note, the others stay silent.

@@ -78,6 +78,7 @@ from numba import njit
 
 from . import attitude as att
 from . import earth
+from . import kernels as K
 
 # --------------------------------------------------------------------------------------------
 # State and noise layout
@@ -477,11 +478,24 @@ DISCRETIZATION_ORDER = 5
 
 @njit(cache=True)
 def _series(F_c, Q_c, dt, order):
-    # Phi = I + A + A^2/2 + ..., A = F dt; Qd = Q dt + L(Q) dt^2/2 + ..., L(X) = F X + (F X)'.
-    # Loops for the element-wise parts (the same IEEE operations as the array expressions,
-    # which take numba several times longer to compile); np.dot for the products.
+    """:func:`_series_core` for Python callers (``discretize``, the filterpy engine); compiled
+    code (``nav.integration._run_block``) calls the core. (With one function for both, a copy
+    linked into the block loop's cache before an edit of this file broke the return of arrays
+    to Python: "NRT_adapt_ndarray_to_python: descr is NULL".)"""
+    return _series_core(F_c, Q_c, dt, order)
+
+
+@njit(cache=True)
+def _series_core(F_c, Q_c, dt, order):
+    # Phi = I + A + A^2/2 + ..., A = F dt; Qd = Q dt + L(Q) dt^2/2 + ..., L(X) = F X + (F X)'
+    # (= F X + X F' for a symmetric X: Q is taken as (Q + Q') / 2, so every L^k(Q) and Qd are
+    # formed on their upper triangle and mirrored, exactly symmetric). The products have the
+    # sparse F on the left, A^k/k! = (A/k) (A^(k-1)/(k-1)!) and F L, by nav.kernels.mat_mul,
+    # which skips F's zeros. Loops, not array expressions (which take numba several times
+    # longer to compile).
     n = F_c.shape[0]
     A = np.empty((n, n))
+    Ak = np.empty((n, n))
     Phi = np.empty((n, n))
     Qd = np.empty((n, n))
     L = np.empty((n, n))
@@ -490,30 +504,35 @@ def _series(F_c, Q_c, dt, order):
             a = F_c[i, j] * dt
             A[i, j] = a
             Phi[i, j] = (1.0 if i == j else 0.0) + a
-            Qd[i, j] = Q_c[i, j] * dt
-            L[i, j] = Q_c[i, j]
+        for j in range(i, n):
+            q = 0.5 * (Q_c[i, j] + Q_c[j, i])
+            L[i, j] = q
+            L[j, i] = q
+            Qd[i, j] = q * dt
+            Qd[j, i] = q * dt
     term = A
     for k in range(2, order + 1):
-        term = np.dot(term, A)
+        r = 1.0 / k
         for i in range(n):
             for j in range(n):
-                t = term[i, j] / k
-                term[i, j] = t
-                Phi[i, j] += t
+                Ak[i, j] = A[i, j] * r
+        term = K.mat_mul(Ak, term)
+        for i in range(n):
+            for j in range(n):
+                Phi[i, j] += term[i, j]
     fac = dt
     for k in range(2, order + 1):
-        FL = np.dot(F_c, L)
+        FL = K.mat_mul(F_c, L)
         fac = fac * dt / k
         for i in range(n):
-            for j in range(n):
+            for j in range(i, n):
                 x = FL[i, j] + FL[j, i]
                 L[i, j] = x
-                Qd[i, j] += x * fac
-    Q_out = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            Q_out[i, j] = 0.5 * (Qd[i, j] + Qd[j, i])
-    return Phi, Q_out
+                L[j, i] = x
+                q = Qd[i, j] + x * fac
+                Qd[i, j] = q
+                Qd[j, i] = q
+    return Phi, Qd
 
 
 def discretize(F_c, Q_c, dt: float, order: int = DISCRETIZATION_ORDER) -> tuple[np.ndarray, np.ndarray]:

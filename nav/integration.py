@@ -36,15 +36,58 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-from numba import njit
 
 from . import errorstate as E
-from . import kernels as K
-from .kalman import GATE_PROBABILITY, ErrorStateKF
+from .filterloop import (  # noqa: F401  (the record and fix-queue layouts, and the compiled loop)
+    _C_AB,
+    _C_ACC_OK,
+    _C_FIX,
+    _C_GB,
+    _C_INN,
+    _C_INS,
+    _C_NIS,
+    _C_PAIR,
+    _C_POS,
+    _C_Q,
+    _C_SIG,
+    _C_T,
+    _C_V,
+    _F_COLS,
+    _F_H,
+    _F_LAT,
+    _F_LON,
+    _F_SP,
+    _F_SV,
+    _F_T,
+    _F_V,
+    _N_COLS,
+    _U_COV,
+    _U_EPOCHS,
+    _U_FI,
+    _U_FIXES,
+    _U_K,
+    _U_MOUT,
+    _U_PRED,
+    _U_REJ,
+    _U_STALE,
+    _U_UPD,
+    _accumulate,
+    _correct_pairs,
+    _feedback,
+    _interval_means,
+    _measurement,
+    _record_epoch,
+    _record_update,
+    _run_block,
+)
+from .kalman import ENGINES, GATE_PROBABILITY, ErrorStateKF
 from .sins import BARO_TAU_S, Sins
 
 #: Default covariance propagation interval without fixes, s.
 PROPAGATION_S = 1.0
+#: Kalman engine of :class:`SinsBdii` when none is given (``"compiled"`` or ``"filterpy"``;
+#: bench/replay_paper.py sets it to time the filterpy reference in the same run).
+DEFAULT_ENGINE = "compiled"
 #: Vertical-channel modes :class:`SinsBdii` supports (see :class:`SinsBdii`).
 VERTICAL_MODES = ("free", "baro")
 
@@ -162,200 +205,6 @@ class SinsBdiiOutput:
                               FilterEpochs.concatenate([i.epochs for i in items]))
 
 
-# epoch record columns
-_C_T, _C_PAIR = 0, 1
-_C_POS, _C_V, _C_Q = slice(2, 5), slice(5, 8), slice(8, 12)
-_C_SIG = slice(12, 27)
-_C_FIX, _C_ACC_OK = 27, 28
-_C_INN, _C_INS = slice(29, 35), slice(35, 41)
-_C_NIS = 41
-_C_GB, _C_AB = slice(42, 45), slice(45, 48)
-_N_COLS = 48
-# first columns of the blocks, for the compiled helpers
-_C_POS0, _C_Q0, _C_SIG0 = _C_POS.start, _C_Q.start, _C_SIG.start
-_C_INN0, _C_INS0, _C_GB0, _C_AB0 = _C_INN.start, _C_INS.start, _C_GB.start, _C_AB.start
-
-# fix queue columns
-_F_T, _F_LAT, _F_LON, _F_H = 0, 1, 2, 3
-_F_V, _F_SP, _F_SV = slice(4, 7), slice(7, 10), slice(10, 13)
-_F_COLS = 13
-_F_V0, _F_SP0 = _F_V.start, _F_SP.start
-
-# SINS state layout (nav.kernels) and error-state indices, for the compiled helpers
-_S_V0, _S_Q0, _S_A0 = K.S_V.start, K.S_Q.start, K.S_A.start
-_S_GYRO0, _S_ACC0 = K.S_GYRO.start, K.S_ACC.start
-_X_GYRO0, _X_ACC0 = _GYRO.start, _ACC.start
-_DLAT, _DLON = E.DLAT, E.DLON
-
-
-# --------------------------------------------------------------------------------------------
-# Compiled helpers (small, called once per interval or update)
-# --------------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _accumulate(acc, pos, vel, quat, f_n, out_pos, out_vel, out_quat, o):
-    """acc += [1, lat, h, v(3), f_n(3), C_nb(9)] over the pairs (interval means for F); the
-    pairs are copied to rows ``o ..`` of the block's outputs ``out_*``."""
-    for i in range(pos.shape[0]):
-        for j in range(3):
-            out_pos[o + i, j] = pos[i, j]
-            out_vel[o + i, j] = vel[i, j]
-        for j in range(4):
-            out_quat[o + i, j] = quat[i, j]
-        acc[0] += 1.0
-        acc[1] += pos[i, 0]
-        acc[2] += pos[i, 2]
-        for j in range(3):
-            acc[3 + j] += vel[i, j]
-            acc[6 + j] += f_n[i, j]
-        C = K.q_to_dcm(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
-        for r in range(3):
-            for c in range(3):
-                acc[9 + 3 * r + c] += C[r][c]
-
-
-@njit(cache=True)
-def _feedback(state, x):
-    """Closed-loop correction of the SINS state by the error estimate x (15,), nav.errorstate layout."""
-    state[0] -= x[6]
-    state[1] -= x[7]
-    state[2] -= x[8]
-    state[3] -= x[3]
-    state[4] -= x[4]
-    state[5] -= x[5]
-    r = K.rv_to_q(x[0], x[1], x[2])
-    t = K.q_mult(r[0], r[1], r[2], r[3], state[6], state[7], state[8], state[9])
-    n = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3])
-    s = -1.0 / n if t[0] < 0.0 else 1.0 / n
-    state[6], state[7], state[8], state[9] = t[0] * s, t[1] * s, t[2] * s, t[3] * s
-    for j in range(3):
-        state[14 + j] += x[9 + j]
-        state[17 + j] += x[12 + j]
-
-
-@njit(cache=True)
-def _correct_pairs(pos, vel, quat, x):
-    """Open loop: pairs minus the error estimate x (in place)."""
-    r = K.rv_to_q(x[0], x[1], x[2])
-    for i in range(pos.shape[0]):
-        pos[i, 0] -= x[6]
-        pos[i, 1] -= x[7]
-        pos[i, 2] -= x[8]
-        for j in range(3):
-            vel[i, j] -= x[3 + j]
-        t = K.q_mult(r[0], r[1], r[2], r[3], quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
-        n = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3])
-        s = -1.0 / n if t[0] < 0.0 else 1.0 / n
-        quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3] = t[0] * s, t[1] * s, t[2] * s, t[3] * s
-
-
-@njit(cache=True)
-def _interval_means(acc, v, f, C, Fm):
-    """Interval means for F from ``acc`` (:func:`_accumulate`): ``v``, ``f``, ``C`` filled,
-    ``(lat, h)`` returned; ``acc`` is zeroed for the next interval and ``Fm`` for F."""
-    Fm[:] = 0.0
-    c = acc[0]
-    lat = acc[1] / c
-    h = acc[2] / c
-    for j in range(3):
-        v[j] = acc[3 + j] / c
-        f[j] = acc[6 + j] / c
-        for k in range(3):
-            C[j, k] = acc[9 + 3 * j + k] / c
-    acc[:] = 0.0
-    return lat, h
-
-
-@njit(cache=True)
-def _measurement(st, fixes, i, t_pair, H, z, r, R):
-    """Fill ``z`` (6,) and ``r = sigma^2`` (6,) for fix row ``i`` of the queue and the SINS state
-    at time ``t_pair`` (the SINS values taken back to the fix time), set the metric entries of
-    ``H`` and the diagonal of ``R`` (6, 6; zero elsewhere, ``= diag(r)``); return whether all of
-    ``z`` and ``r`` are finite."""
-    lat, lon, h = st[K.S_LAT], st[K.S_LON], st[K.S_H]
-    vE, vN, vU = st[_S_V0], st[_S_V0 + 1], st[_S_V0 + 2]
-    aE, aN, aU = st[_S_A0], st[_S_A0 + 1], st[_S_A0 + 2]
-    dt_f = t_pair - fixes[i, _F_T]  # >= 0: the pair end is at or after the fix
-    R_M, R_N = K.radii(lat)
-    Rm = R_M + h
-    Rn_c = (R_N + h) * math.cos(lat)
-    z[0] = (lon - fixes[i, _F_LON]) * Rn_c - (vE - 0.5 * aE * dt_f) * dt_f
-    z[1] = (lat - fixes[i, _F_LAT]) * Rm - (vN - 0.5 * aN * dt_f) * dt_f
-    z[2] = (h - fixes[i, _F_H]) - (vU - 0.5 * aU * dt_f) * dt_f
-    z[3] = vE - aE * dt_f - fixes[i, _F_V0]
-    z[4] = vN - aN * dt_f - fixes[i, _F_V0 + 1]
-    z[5] = vU - aU * dt_f - fixes[i, _F_V0 + 2]
-    sz = 0.0  # z.sum() + r.sum(), in numpy's order (plain sums below 8 terms)
-    sr = 0.0
-    for j in range(6):
-        s = fixes[i, _F_SP0 + j]
-        r[j] = s * s
-        R[j, j] = r[j]
-        sz += z[j]
-        sr += r[j]
-    H[0, _DLON] = Rn_c
-    H[1, _DLAT] = Rm
-    return math.isfinite(sz + sr)
-
-
-@njit(cache=True)
-def _record_update(rec, accepted, y, S, nis, st, x2, feedback):
-    """Epoch record columns of a full (6-row) update; then, if accepted in closed loop, the
-    feedback of filterpy's (15, 1) state ``x2`` to the SINS state ``st`` (:func:`_feedback`)."""
-    rec[_C_FIX] = 1.0
-    rec[_C_ACC_OK] = 1.0 if accepted else 0.0
-    for j in range(6):
-        rec[_C_INN0 + j] = y[j]
-        rec[_C_INS0 + j] = math.sqrt(S[j, j])
-    rec[_C_NIS] = nis
-    if accepted and feedback:
-        _feedback(st, x2[:, 0])
-
-
-@njit(cache=True)
-def _record_epoch(rec, t, pair, st, x2, P, feedback, P_rec, k, out_pos, out_vel, out_quat, j_out):
-    """Epoch record row: time, pair, posterior solution, sigma, sensor estimates (and ``P``
-    into ``P_rec[k]`` if ``P_rec`` has rows). ``x2`` is filterpy's (15, 1) state. With
-    ``j_out >= 0`` the posterior solution also replaces row ``j_out`` of the pair outputs."""
-    x = x2[:, 0]
-    rec[_C_T] = t
-    rec[_C_PAIR] = pair
-    if feedback:  # pos, v, q: the same layout in both
-        for j in range(10):
-            rec[_C_POS0 + j] = st[j]
-    else:
-        p = np.empty((1, 3))  # (element by element, as below: no reshape or array-to-slice
-        v = np.empty((1, 3))  # assignment, whose error messages take seconds to compile)
-        q = np.empty((1, 4))
-        for j in range(3):
-            p[0, j] = st[j]
-            v[0, j] = st[_S_V0 + j]
-        for j in range(4):
-            q[0, j] = st[_S_Q0 + j]
-        _correct_pairs(p, v, q, x)
-        for j in range(3):
-            rec[_C_POS0 + j] = p[0, j]
-            rec[_C_POS0 + 3 + j] = v[0, j]
-        for j in range(4):
-            rec[_C_Q0 + j] = q[0, j]
-    for j in range(P.shape[0]):
-        rec[_C_SIG0 + j] = math.sqrt(P[j, j])
-    for j in range(3):
-        rec[_C_GB0 + j] = st[_S_GYRO0 + j] + x[_X_GYRO0 + j]
-        rec[_C_AB0 + j] = st[_S_ACC0 + j] + x[_X_ACC0 + j]
-    if P_rec.shape[0]:
-        for i in range(P.shape[0]):
-            for j in range(P.shape[1]):
-                P_rec[k, i, j] = P[i, j]
-    if j_out >= 0:
-        for j in range(3):
-            out_pos[j_out, j] = rec[_C_POS0 + j]
-            out_vel[j_out, j] = rec[_C_POS0 + 3 + j]
-        for j in range(4):
-            out_quat[j_out, j] = rec[_C_Q0 + j]
-
-
 # --------------------------------------------------------------------------------------------
 # The filter
 # --------------------------------------------------------------------------------------------
@@ -405,13 +254,23 @@ class SinsBdii:
         Series order of the discretization (:func:`nav.errorstate.discretize`).
     keep_covariance : bool
         Keep the full posterior covariance at each epoch in the outputs.
+    engine : {"compiled", "filterpy"}, optional
+        ``"compiled"`` (default, :data:`DEFAULT_ENGINE`): each block's event loop runs
+        compiled (:func:`_run_block`, the Kalman steps of :func:`nav.kalman.predict_inplace`
+        and :func:`nav.kalman.update_inplace`); ``"filterpy"``: the loop in Python with
+        filterpy's ``KalmanFilter`` doing the predict and update (the reference; the two
+        agree to 1e-9 relative on ``x`` and ``P`` over whole flights,
+        ``tests/test_filter_fast.py``).
     """
 
     def __init__(self, lat, lon, h, v_n, q_nb, ts, imu_spec, init_spec=None, *, P0=None, t0: float = 0.0,
                  sensor_model: str = E.DEFAULT_SENSOR_MODEL, propagation_s: float = PROPAGATION_S,
                  feedback: bool = True, gate_probability: float | None = GATE_PROBABILITY,
                  vertical: str = "free", baro_tau_s: float = BARO_TAU_S, algorithm: str = "two-sample",
-                 order: int = E.DISCRETIZATION_ORDER, keep_covariance: bool = False):
+                 order: int = E.DISCRETIZATION_ORDER, keep_covariance: bool = False, engine: str | None = None):
+        engine = DEFAULT_ENGINE if engine is None else engine
+        if engine not in ENGINES:
+            raise ValueError(f"engine {engine!r}: SinsBdii supports {', '.join(ENGINES)}")
         if vertical not in VERTICAL_MODES:
             raise ValueError(f"vertical {vertical!r}: SinsBdii supports {', '.join(VERTICAL_MODES)}")
         if not propagation_s > 0:
@@ -428,7 +287,9 @@ class SinsBdii:
             if init_spec is None:
                 raise ValueError("SinsBdii needs init_spec or P0")
             P0 = E.P0(init_spec, imu_spec, lat, h, q_nb, sensor_model)
-        self.kf = ErrorStateKF(P0, E.N_MEAS, gate_probability)
+        self.engine = engine
+        self.kf = ErrorStateKF(P0, E.N_MEAS, gate_probability, engine="filterpy" if engine == "filterpy" else "compiled")
+        self._thr = self.kf.thresholds()
         self.feedback = bool(feedback)
         self.order = int(order)
         self.keep_covariance = bool(keep_covariance)
@@ -547,6 +408,9 @@ class SinsBdii:
         self._rec[:, _C_ACC_OK] = 0.0
         self._P_rec = np.empty((n_max, E.N_STATES, E.N_STATES)) if self.keep_covariance else None
         self._k = 0
+        if self.engine == "compiled":
+            self._run_compiled(dth, dv, hr)
+            return self._collect()
         off = 0
         avail = (self._n + n) // 2  # pairs complete at the block's end
         while True:
@@ -563,6 +427,40 @@ class SinsBdii:
         return self._collect()
 
     # -- internals -------------------------------------------------------------------------------
+    def _run_compiled(self, dth, dv, hr) -> None:
+        """The block's event loop, compiled (:func:`_run_block`); the same steps as the Python loop
+        of :meth:`run` (:meth:`_next_event`, :meth:`_advance`, :meth:`_epoch`)."""
+        n = dth.shape[0]
+        sins = self.sins
+        hr = np.zeros(n) if hr is None else hr
+        if sins._pending is not None:  # (the SINS's own held-over increment, as Sins.run keeps it)
+            p_th, p_dv, p_h, _ = sins._pending
+            sins._pending = None
+            dth, dv, hr = np.vstack([p_th, dth]), np.vstack([p_dv, dv]), np.concatenate([p_h, hr])
+        if dth.shape[0] % 2:
+            sins._pending = (dth[-1:].copy(), dv[-1:].copy(), hr[-1:].copy(), np.zeros(1))
+            dth, dv, hr = dth[:-1], dv[:-1], hr[:-1]
+        kf = self.kf
+        x = np.ascontiguousarray(kf.kf.x[:, 0], dtype=float).copy()
+        P = np.array(kf.kf.P, dtype=float, order="C")  # fresh: no caller's array changes under it
+        u = np.array([self._n // 2, self._cov_pair, self._fi, self._m_out, self._k, 0, 0, 0, 0, 0, 0], dtype=np.int64)
+        fp = np.asarray(self._fix_p, dtype=np.int64)
+        k1, k2, k3 = (float(g) for g in sins.gains)
+        P_rec = self._no_P if self._P_rec is None else self._P_rec
+        _run_block(sins.state, np.ascontiguousarray(dth), np.ascontiguousarray(dv), np.ascontiguousarray(hr, dtype=float),
+                   sins.ts, sins._algo, sins._vmode, k1, k2, k3, u, self._fixes, fp, self.t0, self.T, self.prop_pairs,
+                   self.propagation_s, x, P, self._acc, self._inv_tau_g, self._inv_tau_a, self._qc, self.order,
+                   self.feedback, self._thr, self._rec, P_rec, *self._out, self._p_first, self._H)
+        kf.kf.x, kf.kf.P = x.reshape(-1, 1), P
+        self._n += n
+        self._cov_pair, self._fi, self._m_out, self._k = int(u[_U_COV]), int(u[_U_FI]), int(u[_U_MOUT]), int(u[_U_K])
+        self.n_stale += int(u[_U_STALE])
+        self.n_fixes += int(u[_U_FIXES])
+        kf.n_updates += int(u[_U_UPD])
+        kf.n_rejected += int(u[_U_REJ])
+        kf.n_predicts += int(u[_U_PRED])
+        self.n_epochs += int(u[_U_EPOCHS])
+
     def _queue(self, fixes) -> None:
         ok = np.asarray(fixes.valid, dtype=bool) & np.isfinite(fixes.lat) & np.isfinite(fixes.lon) & np.isfinite(fixes.h)
         if not np.any(ok):
@@ -576,7 +474,8 @@ class SinsBdii:
         rows[:, _F_SP] = fixes.sigma_pos_n[ok]
         rows[:, _F_SV] = fixes.sigma_vel_n[ok]
         t = rows[:, _F_T].tolist()
-        p = [self._fix_pair(ti) for ti in t]
+        # = [self._fix_pair(ti) for ti in t] (the same float operations, element by element)
+        p = np.ceil((rows[:, _F_T] - self.t0) / self.T - 1e-6).astype(np.int64).tolist()
         i = self._fi
         if i < self._fixes.shape[0]:
             self._fixes = np.vstack([self._fixes[i:], rows])
@@ -732,5 +631,5 @@ def estimation_error(epochs: FilterEpochs, pos_true, v_n_true, q_nb_true, gyro_t
     return out
 
 
-__all__ = ["PROPAGATION_S", "VERTICAL_MODES", "PairSolutions", "FilterEpochs", "SinsBdiiOutput", "SinsBdii",
+__all__ = ["PROPAGATION_S", "DEFAULT_ENGINE", "VERTICAL_MODES", "PairSolutions", "FilterEpochs", "SinsBdiiOutput", "SinsBdii",
            "estimation_error"]

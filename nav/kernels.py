@@ -375,3 +375,21 @@ def summary_errors(pos, vel, quat, pos_t, vel_t, quat_t, out):
         q = q_mult(quat_t[i, 0], quat_t[i, 1], quat_t[i, 2], quat_t[i, 3], quat[i, 0], -quat[i, 1], -quat[i, 2], -quat[i, 3])
         r0, r1, r2 = q_to_rv(q[0], q[1], q[2], q[3])
         out[i, 3] = math.degrees(math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+
+
+@njit(cache=True)
+def mat_mul(A, B):
+    """``A @ B`` of small dense matrices (the error-state filter's 15 x 15), skipping the exact
+    zeros of ``A``: row by row ``C[i, :] += A[i, k] B[k, :]`` in increasing ``k``, so each entry
+    is the plain left-to-right sum (a zero term adds nothing: the same value as with it).
+    Cheaper than a BLAS call for the sparse ``F``, ``Phi`` and ``I - K H``."""
+    n, m = A.shape
+    p = B.shape[1]
+    C = np.zeros((n, p))
+    for i in range(n):
+        for k in range(m):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(p):
+                    C[i, j] += a * B[k, j]
+    return C

@@ -236,8 +236,8 @@ class LiveNav:
     def warm_up(self) -> None:
         """Load the filter's compiled covariance propagation now, on a copy (no effect on the
         flight): its first call otherwise costs ~30 ms at the first propagation epoch (1 s)."""
-        if self.kf is None or self.kf._acc[0] < 1:
-            return
+        if self.kf is None or self.kf._acc[0] < 1 or self.kf.engine == "compiled":
+            return  # (the compiled engine's block loop was loaded by the first epoch itself)
         import copy
 
         try:
