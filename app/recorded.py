@@ -230,7 +230,7 @@ def innovation_summary(ep: dict | None, lat_rad: float, h_m: float) -> dict | No
     ``final_sigma``: the filter's last 1-sigma of horizontal position (m), velocity (m/s) and
     heading (deg).
     """
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # chi2.ppf(q, dof) = chdtri(dof, 1 - q), without importing scipy.stats
 
     if ep is None:
         return None
@@ -242,7 +242,7 @@ def innovation_summary(ep: dict | None, lat_rad: float, h_m: float) -> dict | No
     dof = np.sum(np.isfinite(inn), axis=1)
     out = {"fixes_used": int(fix.sum()), "fixes_rejected": int(np.sum(ep["fix"] & ~ep["accepted"]))}
     if fix.any():
-        lo, hi = chi2.ppf((1 - NIS_BAND_P) / 2, dof), chi2.ppf(1 - (1 - NIS_BAND_P) / 2, dof)
+        lo, hi = chdtri(dof, 1 - (1 - NIS_BAND_P) / 2), chdtri(dof, (1 - NIS_BAND_P) / 2)
         out["nis"] = {"mean": float(np.nanmean(nis)), "mean_dof": float(np.mean(dof)),
                       "fraction_in_95_band": float(np.mean((nis >= lo) & (nis <= hi)))}
         with np.errstate(invalid="ignore"):

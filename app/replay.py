@@ -41,7 +41,7 @@ from .pipeline import FILTER_VERTICAL, PipelineError  # noqa: F401  (FILTER_VERT
 from .sources import FlightFileSource
 
 #: IMU rows per streamed block (even: SINS pairs never straddle blocks needlessly).
-BLOCK_ROWS = 1 << 18
+BLOCK_ROWS = 1 << 16
 #: Filters ``--filter`` accepts: the paper's SINS/BDII Kalman filter, or the pure SINS alone.
 FILTERS = ("sins-bdii", "none")
 #: Target spacing of the decimated series kept for the figures, s.

@@ -1,6 +1,6 @@
 """Navigation error metrics: errors against the truth, summary statistics, NEES consistency.
 
-Pure, vectorized array functions (numpy; :func:`nees_band` imports ``scipy.stats`` when it
+Pure, vectorized array functions (numpy; :func:`nees_band` imports ``scipy.special`` when it
 is called). Conventions are those of :mod:`nav`: ENU navigation frame, ``q_nb`` wxyz
 Hamilton quaternions, Euler ``(roll, pitch, heading)``, SI units, and
 
@@ -348,13 +348,13 @@ def nees_band(n_runs: int, k: int, confidence: float = 0.95) -> tuple[float, flo
     (lo, hi) : floats
         Bounds on the average NEES (dimensionless); e.g. ``N = 50, k = 3``: about (2.36, 3.72).
     """
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # what chi2.ppf evaluates (ppf(q) = chdtri(dof, 1 - q)), without scipy.stats
 
     if n_runs < 1 or k < 1:
         raise ValueError("n_runs and k must be positive")
     dof = n_runs * k
     a = 0.5 * (1.0 - confidence)
-    return float(chi2.ppf(a, dof) / n_runs), float(chi2.ppf(1.0 - a, dof) / n_runs)
+    return float(chdtri(dof, 1.0 - a) / n_runs), float(chdtri(dof, a) / n_runs)
 
 
 def fraction_in_band(values, band) -> float:
