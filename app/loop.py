@@ -14,6 +14,8 @@ flight by default).
 
 from __future__ import annotations
 
+import functools
+import struct
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
@@ -24,6 +26,12 @@ from flightnav.flightmodel.imu import ImuSynthesizer
 
 #: Columns of a raw sample row (``flightmodel.aircraft.SAMPLE_PROPERTIES``).
 NCOL = len(SAMPLE_PROPERTIES)
+
+@functools.lru_cache(maxsize=8)
+def _packer(count: int) -> struct.Struct:
+    """Native float64 packing of ``count`` values (a block's raw rows, flattened)."""
+    return struct.Struct(f"={count}d")
+
 
 #: Names of the pilot control columns, in the order stored.
 CONTROL_COLUMNS = ("roll", "pitch", "rudder", "throttle")
@@ -237,7 +245,11 @@ class FlightLoop:
         usable = n if final else n - 1
         truth = imu = None
         if usable:
-            raw = np.array(rows, dtype=float).reshape(n, NCOL)
+            # struct packs the list of floats 2-3x faster than np.array converts it (into a
+            # fresh bytearray: a writable array, the compiled kernels' usual signature)
+            buf = bytearray(8 * n * NCOL)
+            _packer(n * NCOL).pack_into(buf, 0, *rows)
+            raw = np.frombuffer(buf, dtype=float).reshape(n, NCOL)
             # load factors of each row: the next row's (the last row of a flight: its own)
             n_next = raw[1:, NX : NX + 3]
             if final:

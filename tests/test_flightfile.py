@@ -23,6 +23,7 @@ from flightnav.app.flightfile import (
     BackgroundFlightWriter,
     FlightFileError,
     FlightWriter,
+    WriterProcess,
     info,
     journal,
     open_flight,
@@ -751,6 +752,35 @@ def test_the_writer_holds_a_lock_while_it_writes(tmp_path, cls):
     assert not lock.exists() and info(path)["samples"] == 300
     new_writer(tmp_path / "g.h5", cls).abort()   # abort lets go of the lock too
     assert not (tmp_path / "g.h5.lock").exists() and (tmp_path / "g.h5.part").exists()
+
+
+def test_a_writer_process_started_early(tmp_path):
+    """``WriterProcess``: the child started before the flight holds the output's lock, writes
+    the same file once a writer takes it, and, cancelled, leaves no file and no lock."""
+    path, lock = tmp_path / "f.h5", tmp_path / "f.h5.lock"
+    early = WriterProcess(path)
+    assert lock.exists()
+    with pytest.raises(FlightFileError) as e:     # the lock is taken from the start
+        new_writer(path)
+    assert "a flight is still being written to it" in one_line_error(e)
+    with pytest.raises(ValueError):               # a child is started for one path
+        BackgroundFlightWriter(tmp_path / "g.h5", META, INITIAL, SEEDS, IMU_ATTRS, "pilot", process=early)
+    w = BackgroundFlightWriter(path, META, INITIAL, SEEDS, IMU_ATTRS, "pilot", process=early)
+    assert w.pid == early.proc.pid
+    with pytest.raises(ValueError):               # and taken once
+        BackgroundFlightWriter(path, META, INITIAL, SEEDS, IMU_ATTRS, "pilot", process=early)
+    w.append(**block(0))
+    w.append(**block(1))
+    early.cancel()                                # a no-op once taken
+    assert w.close("duration") == path and info(path)["samples"] == 400
+    assert not lock.exists()
+    other = tmp_path / "h.h5"
+    unused = WriterProcess(other)
+    pid = unused.proc.pid
+    unused.cancel()
+    assert unused.proc.poll() is not None and unused.proc.pid == pid
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.h5"]  # no file, no .part, no lock
+    new_writer(other).abort()                     # the lock was let go
 
 
 def test_a_killed_writer_holds_no_lock(tmp_path, monkeypatch):

@@ -146,3 +146,18 @@ def test_written_properties_are_checked():
     assert not ac._pm.hasNode("fcs/aileron-cmd-nrom")
     with pytest.raises(AircraftError, match="ignored the write"):
         ac._write_checked("ic/geod-alt-ft", 3000.0)  # exists, but JSBSim ignores writes to it
+
+
+def test_a_flight_that_cannot_start_leaves_no_file(tmp_path, monkeypatch):
+    """The background writer's child starts before JSBSim loads the aircraft; when the
+    aircraft then fails, the child ends without a file and the output's lock is let go."""
+    from flightnav.app.run import fly_scenario
+    from flightnav.app.scenario import load_scenario
+
+    def fails(self, *args, **kwargs):
+        raise AircraftError("trim failed (as a test)")
+
+    monkeypatch.setattr(Aircraft, "initialize", fails)
+    with pytest.raises(AircraftError):
+        fly_scenario(load_scenario("maneuvers-short"), tmp_path / "f.h5", progress=False)
+    assert list(tmp_path.iterdir()) == []

@@ -38,7 +38,7 @@ and the final rename), :mod:`.store` (the HDF5 side of a ``.part``), :mod:`.reco
 :mod:`.reader` and :mod:`.recovery`. This is the only package of flightnav that imports h5py.
 """
 
-from .background import BackgroundFlightWriter
+from .background import BackgroundFlightWriter, WriterProcess
 from .measured import BaroRecord, GnssRecord, ImuRecord, MeasuredLog, ReferenceRecord, write_measured
 from .reader import Flight, info, open_flight
 from .recording import FlightWriter
@@ -61,6 +61,7 @@ __all__ = [
     "FlightFileError",
     "FlightWriter",
     "BackgroundFlightWriter",
+    "WriterProcess",
     "Flight",
     "open_flight",
     "recover",

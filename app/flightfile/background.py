@@ -27,7 +27,7 @@ from .recording import WriterContext
 from .schema import SCHEMA, FlightFileError, check_blocks, check_event, check_header, final_attrs, h5err, part_path
 from .store import Store
 
-__all__ = ["BackgroundFlightWriter"]
+__all__ = ["BackgroundFlightWriter", "WriterProcess"]
 
 
 #: How often the child looks for new journal records while rows come in; idle, it backs
@@ -169,6 +169,62 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_i
             lock.release()
 
 
+class WriterProcess:
+    """A background writer's child process, started before its flight is ready to write.
+
+    The child's start (a Python interpreter importing numpy and h5py, about 0.2 s) then runs
+    on another core while the caller loads its aircraft; :class:`BackgroundFlightWriter`
+    takes it (``process=``) and sends it the header. It holds the output's
+    :class:`~.lock.WriteLock` from now on. If the flight is not written after all,
+    :meth:`cancel` ends the child (it never creates a file) and releases the lock.
+
+    Raises
+    ------
+    FlightFileError
+        The output is being written by another process, or no child could be started.
+    """
+
+    def __init__(self, path):
+        from multiprocessing.connection import Connection
+
+        self.path = pathlib.Path(path)
+        self.taken = False
+        self.lock = WriteLock(self.path)
+        ours, theirs = socket.socketpair()
+        fd = theirs.fileno()
+        # the signals are ignored first thing, before the imports: a group's SIGTERM may come at once
+        code = (f"import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                f"signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                f"from {__name__} import _child_entry; _child_entry({fd})")
+        fds = (fd,) if self.lock.fd < 0 else (fd, self.lock.fd)
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=fds, stdin=subprocess.DEVNULL)
+        except OSError as exc:
+            ours.close()
+            theirs.close()
+            self.lock.release()
+            raise FlightFileError(f"{part_path(self.path)}: cannot start the background writer ({h5err(exc)}); "
+                                  f"use FlightWriter instead") from None
+        theirs.close()
+        self.conn = Connection(ours.detach())
+
+    def cancel(self) -> None:
+        """End a child no writer took (it exits without creating a file); release the lock."""
+        if self.taken:
+            return
+        self.taken = True
+        try:
+            self.conn.close()
+        except Exception:
+            pass
+        try:
+            self.proc.wait(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.lock.release()
+
+
 class BackgroundFlightWriter(WriterContext):
     """:class:`FlightWriter` with the HDF5 and gzip work in a child process.
 
@@ -187,6 +243,9 @@ class BackgroundFlightWriter(WriterContext):
         As for :class:`FlightWriter`.
     start_timeout_s : float
         How long to wait for the child to start and create the file.
+    process : WriterProcess, optional
+        The child, started earlier for this path (see :class:`WriterProcess`); by default
+        one is started here.
 
     Notes
     -----
@@ -205,9 +264,8 @@ class BackgroundFlightWriter(WriterContext):
     """
 
     def __init__(self, path, meta: dict, initial: dict, seeds: dict, imu_attrs: dict, pilot_source: str,
-                 *, start_timeout_s: float = 60.0, overwrite: bool = False):
+                 *, start_timeout_s: float = 60.0, overwrite: bool = False, process: WriterProcess | None = None):
         global _atexit_registered
-        from multiprocessing.connection import Connection
 
         self.path = pathlib.Path(path)
         self.part_path = part_path(self.path)
@@ -218,24 +276,12 @@ class BackgroundFlightWriter(WriterContext):
         self._journal: JournalWriter | None = None
         self._lock: WriteLock | None = None
         run_id = os.urandom(16)
-        self._lock = WriteLock(self.path)
-        ours, theirs = socket.socketpair()
-        fd = theirs.fileno()
-        # the signals are ignored first thing, before the imports: a group's SIGTERM may come at once
-        code = (f"import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
-                f"signal.signal(signal.SIGTERM, signal.SIG_IGN); "
-                f"from {__name__} import _child_entry; _child_entry({fd})")
-        fds = (fd,) if self._lock.fd < 0 else (fd, self._lock.fd)
-        try:
-            self._proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=fds, stdin=subprocess.DEVNULL)
-        except OSError as exc:
-            ours.close()
-            theirs.close()
-            self._lock.release()
-            raise FlightFileError(f"{self.part_path}: cannot start the background writer ({h5err(exc)}); "
-                                  f"use FlightWriter instead") from None
-        theirs.close()
-        self._conn = Connection(ours.detach())
+        if process is None:
+            process = WriterProcess(self.path)
+        elif process.path != self.path or process.taken:
+            raise ValueError(f"WriterProcess for {process.path} cannot write {self.path} (one writer per process)")
+        process.taken = True
+        self._lock, self._proc, self._conn = process.lock, process.proc, process.conn
         # one poll object, reused: Connection.poll(0) builds a selector per call (~30 us)
         self._poller = select.poll()
         self._poller.register(self._conn.fileno(), select.POLLIN)
