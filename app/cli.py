@@ -499,7 +499,8 @@ def _cmd_study(args) -> int:
           f"({outcome.resumed} resumed, {outcome.ran} run now, {len(outcome.failed)} failed)")
     for r in summary_table(outcome.rows):
         if r["outage_length_s"] is not None and r["outage_end_horizontal_error_m"] is not None:
-            print(f"flightnav:   {r['imu']}, {r['outage_length_s']:g} s outage: horizontal error at its end "
+            coupling = "" if r["coupling"] == "loose" else f", {r['coupling']} coupling"
+            print(f"flightnav:   {r['imu']}{coupling}, {r['outage_length_s']:g} s outage: horizontal error at its end "
                   f"{r['outage_end_horizontal_error_m']:.1f} m (filter 3-sigma {r['outage_end_3sigma_m']:.1f} m), "
                   f"median of {r['runs']} runs")
     print(f"flightnav: table {outcome.csv}" + (f" and {outcome.parquet}" if outcome.parquet else ""))

@@ -38,18 +38,23 @@ from .consumers import KEYS
 
 #: Names of the table files in the output folder.
 CSV_NAME, PARQUET_NAME, STUDY_NAME = "runs.csv", "runs.parquet", "study.json"
-#: Allowed values of ``grid.feedback`` and ``grid.sensor_states``.
+#: Allowed values of ``grid.feedback``, ``grid.sensor_states``, ``grid.coupling`` and ``grid.filter_vertical``.
 FEEDBACK = ("closed", "open")
 SENSOR_STATES = ("markov", "random-constant")
+COUPLING = ("loose", "tight")
+FILTER_VERTICAL = ("free", "baro")
 #: Top-level keys and ``[grid]``/``[replay]``/``[[flights]]`` keys of a study file.
 TOP_KEYS = ("name", "description", "seeds_per_cell", "first_seed", "flights", "grid", "replay")
-GRID_KEYS = ("imu", "gnss", "outage_length_s", "outage_start_s", "sensor_states", "feedback")
+GRID_KEYS = ("imu", "gnss", "outage_length_s", "outage_start_s", "sensor_states", "feedback", "coupling", "filter_vertical")
 REPLAY_KEYS = ("initial_errors", "baro", "vertical", "attitude", "baro_tau_s")
 FLIGHT_KEYS = ("path", "scenario", "duration_s", "seed", "label")
 
 #: Settings columns of the table, then the figures of every run.
 SETTING_COLUMNS = ("cell", "seed", "flight", "imu", "gnss", "baro", "initial_errors", "outage_start_s",
-                   "outage_length_s", "sensor_states", "feedback")
+                   "outage_length_s", "sensor_states", "feedback", "coupling", "filter_vertical")
+#: The settings columns of tables written before ``coupling`` and ``filter_vertical`` were axes
+#: (their runs were loosely coupled, vertical channel free): such a table is migrated on resume.
+_SETTING_COLUMNS_V1 = SETTING_COLUMNS[:-2]
 _STATS = ("rms", "max", "final")
 FIGURE_COLUMNS = tuple(f"{nav}_{k}_{s}" for nav in ("sins", "sins_bdii") for k in KEYS for s in _STATS) + (
     "bdii_horizontal_position_error_m_rms", "nees_mean", "nees_fraction_in_95_band", "rejected_updates",
@@ -57,7 +62,7 @@ FIGURE_COLUMNS = tuple(f"{nav}_{k}_{s}" for nav in ("sins", "sins_bdii") for k i
     "outage_end_horizontal_sigma_m")
 COLUMNS = SETTING_COLUMNS + FIGURE_COLUMNS
 _INT_COLUMNS = ("cell", "seed", "rejected_updates")
-_STR_COLUMNS = ("flight", "imu", "gnss", "baro", "initial_errors", "sensor_states", "feedback")
+_STR_COLUMNS = ("flight", "imu", "gnss", "baro", "initial_errors", "sensor_states", "feedback", "coupling", "filter_vertical")
 
 
 class StudyError(ConfigError):
@@ -92,6 +97,8 @@ class Cell:
     outage_length_s: float | None
     sensor_states: str
     feedback: str
+    coupling: str = "loose"
+    filter_vertical: str = "free"
 
     @property
     def outage(self) -> tuple[float, float] | None:
@@ -103,7 +110,22 @@ class Cell:
         parts = [self.flight, self.imu or "imu:flight", self.gnss or "gnss:flight"]
         if self.outage is not None:
             parts.append(f"{self.outage_length_s:g} s@{self.outage_start_s:g}")
-        return " ".join(parts + [self.sensor_states, self.feedback])
+        parts += [self.sensor_states, self.feedback]
+        if self.coupling != "loose":
+            parts.append(f"{self.coupling} coupling")
+        if self.filter_vertical != "free":
+            parts.append(f"vertical {self.filter_vertical}")
+        return " ".join(parts)
+
+
+def _cell_dict(c: Cell) -> dict:
+    """A cell's fields for the digest; the newer axes only when not at their default, so that a
+    study written before they existed keeps its digest (and its output folder resumes)."""
+    d = dataclasses.asdict(c)
+    for k in ("coupling", "filter_vertical"):
+        if d[k] == Cell.__dataclass_fields__[k].default:
+            del d[k]
+    return d
 
 
 @dataclass
@@ -121,7 +143,7 @@ class Study:
     def normalized(self) -> dict:
         """The study's content (what its digest covers): flights, cells' axes, seeds, replay settings."""
         return {"name": self.name, "flights": [dataclasses.asdict(f) for f in self.flights],
-                "cells": [dataclasses.asdict(c) for c in self.cells], "seeds": self.seeds, "replay": self.replay}
+                "cells": [_cell_dict(c) for c in self.cells], "seeds": self.seeds, "replay": self.replay}
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.normalized(), sort_keys=True).encode()).hexdigest()[:16]
@@ -179,6 +201,18 @@ def _sensor(ck: Checker, base: Path, kind: str):
             ck.fail(key, str(exc))
         return str((base / text).resolve()) if (base / text).is_file() else text
     return one
+
+
+def _check_tight_receivers(grid, gnsss: list, base: Path) -> None:
+    """``coupling = "tight"`` needs pseudoranges: every receiver the grid names must be a
+    constellation receiver (a flight's own receiver, ``gnss`` left out, is checked by its runs)."""
+    from flightnav.nav import sensors as S
+
+    for g in gnsss:
+        if g is not None and not isinstance(S.load_gnss_spec(g, base_dir=base), S.ConstellationGnssSpec):
+            grid.fail("coupling", f"'tight' needs pseudoranges, and the receiver {Path(g).name!r} of grid.gnss gives "
+                      "position fixes; use a constellation receiver (bds2-constellation, bds3-constellation) "
+                      "or coupling = [\"loose\"]")
 
 
 def load_study(name_or_path) -> Study:
@@ -248,6 +282,13 @@ def load_study(name_or_path) -> Study:
     starts = _list(ck, grid, "outage_start_s", lambda k, v: ck.number(k, v, 0.0, 1e6), [None])
     states = _list(ck, grid, "sensor_states", lambda k, v: ck.string(k, v, SENSOR_STATES), ["markov"])
     loops = _list(ck, grid, "feedback", lambda k, v: ck.string(k, v, FEEDBACK), ["closed"])
+    couplings = _list(ck, grid, "coupling", lambda k, v: ck.string(k, v, COUPLING), ["loose"])
+    verticals = _list(ck, grid, "filter_vertical", lambda k, v: ck.string(k, v, FILTER_VERTICAL), ["free"])
+    if "tight" in couplings and "baro" in verticals:
+        grid.fail("filter_vertical", "'baro' is the loosely coupled filter's (the tight filter's pseudoranges observe "
+                  "the height); with coupling 'tight' in the grid keep it ['free'], or make two studies")
+    if "tight" in couplings:
+        _check_tight_receivers(grid, gnsss, base)
     for f in flights:
         if f.duration_s is not None and lengths != [None]:
             late = [(a, b) for a in starts for b in lengths if a + b > f.duration_s]
@@ -269,9 +310,9 @@ def load_study(name_or_path) -> Study:
         replay_opts["attitude"] = rp.string("attitude", choices=ALGORITHMS)
     if "baro_tau_s" in rp:
         replay_opts["baro_tau_s"] = rp.number("baro_tau_s", 0.0, 1e6, lo_open=True)
-    cells = [Cell(i, fl.label, imu, gnss, None if ln is None else st, ln, ss, fb)
-             for i, (fl, imu, gnss, ln, st, ss, fb) in enumerate(
-                 itertools.product(flights, imus, gnsss, lengths, starts, states, loops))]
+    cells = [Cell(i, fl.label, imu, gnss, None if ln is None else st, ln, ss, fb, cp, fv)
+             for i, (fl, imu, gnss, ln, st, ss, fb, cp, fv) in enumerate(
+                 itertools.product(flights, imus, gnsss, lengths, starts, states, loops, couplings, verticals))]
     return Study(name=name, source=str(p), flights=flights, cells=cells, seeds=list(range(first, first + n_seeds)),
                  replay=replay_opts, description=description)
 
@@ -286,7 +327,8 @@ def settings_of(study: Study, cell: Cell, seed: int):
     from .replay import ReplaySettings
 
     s = ReplaySettings(imu=cell.imu, gnss=cell.gnss, seed=int(seed), sensor_model=cell.sensor_states,
-                       feedback=cell.feedback == "closed", outages=[] if cell.outage is None else [cell.outage])
+                       feedback=cell.feedback == "closed", outages=[] if cell.outage is None else [cell.outage],
+                       coupling=cell.coupling, filter_vertical=cell.filter_vertical)
     for k, v in study.replay.items():
         setattr(s, k, v)
     return s
@@ -368,7 +410,8 @@ def row_of(cell: Cell, seed: int, figures: dict, flight_label: str) -> dict:
            "gnss": cell.gnss if cell.gnss is not None else used.get("gnss", ""),
            "baro": used.get("baro", ""), "initial_errors": used.get("initial_errors", ""),
            "outage_start_s": cell.outage_start_s, "outage_length_s": cell.outage_length_s,
-           "sensor_states": cell.sensor_states, "feedback": cell.feedback}
+           "sensor_states": cell.sensor_states, "feedback": cell.feedback,
+           "coupling": cell.coupling, "filter_vertical": cell.filter_vertical}
     row.update({k: figures.get(k) for k in FIGURE_COLUMNS})
     return row
 
@@ -425,13 +468,30 @@ def _open_table(out: Path, study: Study) -> tuple[set, int]:
     if header is None:
         table.unlink()
         return set(), 0
-    if tuple(header) != COLUMNS:
+    rows = list(reader)
+    if tuple(header) == _SETTING_COLUMNS_V1 + FIGURE_COLUMNS:
+        rows = _migrate_v1(table, rows)
+    elif tuple(header) != COLUMNS:
         raise StudyError(f"{table}: its columns are not this flightnav's; give a new -o DIR, or delete {table}")
     keys = set()
-    for r in reader:
+    for r in rows:
         if len(r) == len(COLUMNS):
             keys.add((int(r[0]), int(r[1])))
     return keys, len(keys)
+
+
+def _migrate_v1(table: Path, rows: list[list[str]]) -> list[list[str]]:
+    """A table written before the ``coupling`` and ``filter_vertical`` columns: rewritten (to a
+    temporary file, then renamed) with them, ``loose`` and ``free`` as its runs were; its rows."""
+    k = len(_SETTING_COLUMNS_V1)
+    new = [r[:k] + ["loose", "free"] + r[k:] for r in rows if len(r) == k + len(FIGURE_COLUMNS)]
+    tmp = table.with_name(table.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(COLUMNS)
+        w.writerows(new)
+    tmp.replace(table)
+    return new
 
 
 def _finish_table(out: Path) -> list[dict]:
@@ -621,21 +681,21 @@ def run_study(study: Study, out, *, executor="local", workers: int = 1, cache=No
 
 
 def summary_table(rows: list[dict]) -> list[dict]:
-    """Median over seeds per (imu, outage length): the horizontal error at the end of the outage,
-    the filter's 3-sigma there and the NEES mean (the table of docs/study.md)."""
+    """Median over seeds per (imu, coupling, outage length): the horizontal error at the end of
+    the outage, the filter's 3-sigma there and the NEES mean (the table of docs/study.md)."""
     groups: dict = {}
     for r in rows:
-        groups.setdefault((r["imu"], r["outage_length_s"]), []).append(r)
+        groups.setdefault((r["imu"], r.get("coupling", "loose"), r["outage_length_s"]), []).append(r)
 
     def med(rs, k, f=1.0):
         v = [r[k] for r in rs if r[k] is not None]
         return float(np.median(v)) * f if v else None
 
-    return [{"imu": imu, "outage_length_s": ln, "runs": len(rs),
+    return [{"imu": imu, "coupling": cp, "outage_length_s": ln, "runs": len(rs),
              "outage_end_horizontal_error_m": med(rs, "outage_end_horizontal_error_m"),
              "outage_end_3sigma_m": med(rs, "outage_end_horizontal_sigma_m", 3.0),
              "nees_mean": med(rs, "nees_mean")}
-            for (imu, ln), rs in sorted(groups.items(), key=lambda kv: (str(kv[0][0]), kv[0][1] or 0.0))]
+            for (imu, cp, ln), rs in sorted(groups.items(), key=lambda kv: (str(kv[0][0]), kv[0][1], kv[0][2] or 0.0))]
 
 
 __all__ = ["Study", "Cell", "FlightRef", "StudyError", "StudyOutcome", "load_study", "run_study", "run_cell",

@@ -1,7 +1,8 @@
 """Figures of a parameter study (:mod:`app.study`), drawn from its table alone (headless, app.report's style).
 
 - ``outage_drift.png``: the SINS/BDII horizontal error at the end of a BDII outage against the
-  outage's length, one curve per IMU (median over the seeds and the other axes, the band the
+  outage's length, one curve per IMU (and per receiver, coupling or filter vertical channel
+  when the study varies them; median over the seeds and the other axes, the band the
   quartiles of the runs);
 - ``outage_sigma.png``: the same error growth against the filter's predicted 3-sigma at the
   end of the outage (the median of the runs' sigmas), per IMU, and the ratio error / sigma;
@@ -25,12 +26,22 @@ from .report.style import DPI, RC_PARAMS, WIDTH_IN, annotate, save_figure, style
 NEES_DOF = 15
 
 
+#: Axes that split the outage curves when the table holds more than one value of them (the IMU
+#: always does): ``(column, label of a value)``.
+_SERIES_AXES = (("imu", lambda v: Path(v).stem), ("gnss", lambda v: Path(v).stem), ("coupling", lambda v: v),
+                ("filter_vertical", lambda v: f"vertical {v}"))
+
+
 def _by_imu(rows: list[dict]) -> dict[str, dict[float, list[dict]]]:
+    """Outage runs per curve (the IMU, and the receiver, coupling and filter vertical channel
+    where the table varies them), then per outage length."""
+    varied = [(k, show) for k, show in _SERIES_AXES if k == "imu" or len({r.get(k) for r in rows}) > 1]
     out: dict[str, dict[float, list[dict]]] = {}
     for r in rows:
         if r["outage_length_s"] is None or r["outage_end_horizontal_error_m"] is None:
             continue
-        out.setdefault(r["imu"], {}).setdefault(r["outage_length_s"], []).append(r)
+        label = " ".join(show(r[k]) for k, show in varied if r.get(k) is not None)
+        out.setdefault(label, {}).setdefault(r["outage_length_s"], []).append(r)
     return out
 
 
@@ -54,7 +65,7 @@ def plot_outage_drift(rows: list[dict], out_dir, title: str = "") -> Path | None
         for i, (imu, g) in enumerate(sorted(groups.items())):
             x, med, lo, hi = _curve(g, "outage_end_horizontal_error_m")
             n = min(len(v) for v in g.values())
-            ax.plot(x, med, "o-", color=f"C{i}", label=f"{Path(imu).stem} (median of {n} runs or more)")
+            ax.plot(x, med, "o-", color=f"C{i}", label=f"{imu} (median of {n} runs or more)")
             ax.fill_between(x, lo, hi, color=f"C{i}", alpha=0.18, lw=0)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -79,8 +90,8 @@ def plot_outage_sigma(rows: list[dict], out_dir, title: str = "") -> Path | None
         for i, (imu, g) in enumerate(sorted(groups.items())):
             x, med, lo, hi = _curve(g, "outage_end_horizontal_error_m")
             _, sig3, _, _ = _curve(g, "outage_end_horizontal_sigma_m", 3.0)
-            ax.plot(x, med, "o-", color=f"C{i}", label=f"{Path(imu).stem}: error (median)")
-            ax.plot(x, sig3, "--", color=f"C{i}", label=f"{Path(imu).stem}: filter 3-sigma")
+            ax.plot(x, med, "o-", color=f"C{i}", label=f"{imu}: error (median)")
+            ax.plot(x, sig3, "--", color=f"C{i}", label=f"{imu}: filter 3-sigma")
             ratio = {k: [dict(r, _q=r["outage_end_horizontal_error_m"] / r["outage_end_horizontal_sigma_m"])
                          for r in v if r["outage_end_horizontal_sigma_m"]] for k, v in g.items()}
             xr, rmed, rlo, rhi = _curve({k: v for k, v in ratio.items() if v}, "_q")
@@ -143,6 +154,10 @@ def study_figures(rows: list[dict], out_dir, title: str = "") -> list[Path]:
             bits.append(r["sensor_states"])
         if r["feedback"] != "closed":
             bits.append("open")
+        if r.get("coupling", "loose") != "loose":
+            bits.append(r["coupling"])
+        if r.get("filter_vertical", "free") != "free":
+            bits.append(f"vertical {r['filter_vertical']}")
         labels[r["cell"]] = " ".join(bits)
     figs = [plot_outage_drift(rows, out_dir, title), plot_outage_sigma(rows, out_dir, title),
             plot_nees_cells(rows, out_dir, labels, title)]

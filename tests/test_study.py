@@ -159,6 +159,11 @@ def test_changed_study_with_the_same_output_is_refused(full, tiny, capsys):
     (("name = \"tiny\"", "name = tiny"), ["line 2", "TOML syntax error"]),
     (("\"tactical\", \"mems\"", "\"tacticl\", \"mems\""), ["grid.imu[0]", "no such preset or file", "tactical"]),
     (("[replay]", "gnss = [\"off\"]\n[replay]"), ["grid.gnss[0]", "needs the receiver"]),
+    (("[replay]", "coupling = [\"medium\"]\n[replay]"), ["grid.coupling[0]", "'loose', 'tight'"]),
+    (("[replay]", "gnss = [\"paper\"]\ncoupling = [\"tight\"]\n[replay]"),
+     ["grid.coupling", "needs pseudoranges", "'paper'", "bds3-constellation"]),
+    (("[replay]", "coupling = [\"loose\", \"tight\"]\nfilter_vertical = [\"free\", \"baro\"]\n[replay]"),
+     ["grid.filter_vertical", "loosely coupled", "two studies"]),
 ])
 def test_bad_study_file_is_one_line_exit_2(tiny, capsys, edit, words):
     assert edit[0] in TINY
@@ -210,3 +215,49 @@ def test_study_on_a_dask_cluster_gives_the_same_table(full, tiny):
         out = ST.run_study(study, tiny / "dask", executor=ex, cache=tiny / "cache", figures=False)
     assert out.ran == 4
     assert out.csv.read_bytes() == full.csv.read_bytes()
+
+
+def test_a_table_from_before_the_coupling_axis_resumes(full, tiny):
+    """A table written before ``coupling`` and ``filter_vertical`` were columns (same study, same
+    digest: the new axes at their defaults do not enter it) is migrated and resumed, not refused."""
+    study = ST.load_study(tiny / "tiny.toml")
+    assert all("coupling" not in c and "filter_vertical" not in c for c in study.normalized()["cells"])
+    out = tiny / "older"
+    out.mkdir()
+    (out / ST.STUDY_NAME).write_bytes((full.csv.parent / ST.STUDY_NAME).read_bytes())
+    with open(full.csv, newline="") as fh:
+        header, *rows = list(csv.reader(fh))
+    drop = [header.index("coupling"), header.index("filter_vertical")]
+    assert all(r[drop[0]] == "loose" and r[drop[1]] == "free" for r in rows)
+    with open(out / ST.CSV_NAME, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        for r in [header, *rows[:3]]:  # three of the four runs, in the older layout
+            w.writerow([v for i, v in enumerate(r) if i not in drop])
+    again = ST.run_study(study, out, executor="local", workers=1, cache=tiny / "cache")
+    assert again.resumed == 3 and again.ran == 1
+    assert (out / ST.CSV_NAME).read_bytes() == full.csv.read_bytes()
+
+
+def test_coupling_axis_runs_the_tight_filter(full, tiny):
+    """``grid.coupling = ["loose", "tight"]`` with a constellation receiver: each row is the
+    replay with that coupling (``flightnav replay --coupling``), and the two differ."""
+    text = TINY.replace('imu = ["tactical", "mems"]', 'imu = ["tactical"]\ngnss = ["bds3-constellation"]\n'
+                        'coupling = ["loose", "tight"]').replace("seeds_per_cell = 2", "seeds_per_cell = 1")
+    (tiny / "coupled.toml").write_text(text)
+    study = ST.load_study(tiny / "coupled.toml")
+    assert [c.coupling for c in study.cells] == ["loose", "tight"] and "tight coupling" in study.cells[1].label()
+    res = ST.run_study(study, tiny / "coupled", executor="local", workers=2, cache=tiny / "cache")
+    assert not res.failed, res.failed
+    assert [r["coupling"] for r in res.rows] == ["loose", "tight"]
+    flight = tiny / "cache" / "maneuvers-short-120s.h5"
+    for row in res.rows:
+        sm = replay(flight, ReplaySettings(imu="tactical", gnss="bds3-constellation", seed=row["seed"], outages=[OUTAGE],
+                                           initial_errors="default", coupling=row["coupling"]), warn=None).summary
+        assert sm["settings"]["coupling"] == row["coupling"]
+        assert row["sins_bdii_horizontal_position_error_m_rms"] == sm["sins_bdii"]["horizontal_position_error_m"]["rms"]
+        assert row["nees_mean"] == sm["sins_bdii"]["nees"]["mean"]
+        assert row["outage_end_horizontal_sigma_m"] > 0 and OUTAGE[1] - 1.01 <= row["outage_end_t_s"] < OUTAGE[1]
+    loose, tight = res.rows
+    assert loose["sins_bdii_horizontal_position_error_m_rms"] != tight["sins_bdii_horizontal_position_error_m_rms"]
+    labels = {p.name for p in res.figures}
+    assert "outage_drift.png" in labels
