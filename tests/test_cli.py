@@ -157,8 +157,9 @@ def test_sigkill_mid_flight_is_recovered(tmp_path, group):
     proc.wait(timeout=30)
     part = Path(str(out) + ".part")
     deadline = time.monotonic() + 120
-    while group is False:  # the writer process drains and exits (an event, waited for)
-        if subprocess.run(["pgrep", "-f", str(part)], capture_output=True).returncode != 0:
+    while group is False:  # the writer process drains and exits, letting go of the lock (an event, waited for)
+        err = one_line_error(run("info", part))
+        if "still being written" not in err:
             break
         assert time.monotonic() < deadline, "the writer process outlived its killed parent by 120 s"
         time.sleep(0.1)

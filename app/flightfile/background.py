@@ -24,7 +24,7 @@ from ..text import one_line
 from .journal import JournalReader, JournalWriter
 from .lock import WriteLock
 from .recording import WriterContext
-from .schema import SCHEMA, FlightFileError, check_blocks, check_event, check_header, final_attrs, h5err, part_path
+from .schema import RAW_GROUP, SCHEMA, FlightFileError, check_blocks, check_event, check_header, final_attrs, h5err, part_path
 from .store import Store
 
 __all__ = ["BackgroundFlightWriter", "WriterProcess"]
@@ -270,7 +270,7 @@ class BackgroundFlightWriter(WriterContext):
         self.path = pathlib.Path(path)
         self.part_path = part_path(self.path)
         check_header(meta, initial, seeds, imu_attrs, pilot_source)  # ValueError here, not in the child
-        self._rows = {g: 0 for g in SCHEMA}
+        self._rows = {**{g: 0 for g in SCHEMA}, RAW_GROUP: 0}
         self._closed = False
         self._error: str | None = None
         self._journal: JournalWriter | None = None
@@ -311,7 +311,8 @@ class BackgroundFlightWriter(WriterContext):
 
     @property
     def rows(self) -> dict[str, int]:
-        """Rows sent so far per group (``truth``, ``imu``, ``pilot``, ``events``)."""
+        """Rows sent so far per group (``truth``, ``imu``, ``pilot``, ``events``; and ``raw``,
+        whose truth and imu rows the child makes)."""
         return dict(self._rows)
 
     @property
@@ -389,13 +390,18 @@ class BackgroundFlightWriter(WriterContext):
             self._lock.release()
 
     # -- API ----------------------------------------------------------------------------------
-    def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None) -> None:
-        """Write one block of rows to the journal; see :meth:`FlightWriter.append`."""
+    def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None,
+               raw: dict | None = None) -> None:
+        """Write one block of rows to the journal; see :meth:`FlightWriter.append` (with
+        ``raw``, the child makes the truth and imu rows)."""
         self._check_child()
-        blocks = check_blocks(truth, imu, pilot)
+        blocks = check_blocks(truth, imu, pilot, raw)
         if not blocks:
             return
         rows = self._rows
+        if (rows[RAW_GROUP] and ("truth" in blocks or "imu" in blocks)) or (
+                RAW_GROUP in blocks and (rows["truth"] or rows["imu"])):
+            raise ValueError("append: this writer took raw rows and truth rows; give one or the other for a whole flight")
         self._journal.rows(blocks, rows)
         for g, (_, n) in blocks.items():
             rows[g] += n
