@@ -174,8 +174,9 @@ def _mm3(a, b):
 
 @njit(cache=True)
 def _F_into(out, lat, h, v, f_n, C, inv_tau_g, inv_tau_a, k1, k2):
-    """Fill ``out`` (15, 15, zeros) with F; the equations of the module docstring."""
-    vE, vN = v[0], v[1]
+    """Fill ``out`` (15, 15, zeros) with F; the equations of the module docstring. Scalars, not
+    3 x 3 temporaries (the filter builds F at every epoch; each array would be an allocation)."""
+    vE, vN, vU = v[0], v[1], v[2]
     s, c = math.sin(lat), math.cos(lat)
     t = s / c
     w = 1.0 - _E2 * s * s
@@ -184,52 +185,71 @@ def _F_into(out, lat, h, v, f_n, C, inv_tau_g, inv_tau_a, k1, k2):
     k = _E2 * s * c / w
     dR_N, dR_M = R_N * k, 3.0 * R_M * k  # d R / d lat
     Rm, Rn = R_M + h, R_N + h
-    # Earth rate, transport rate and their partial derivatives
-    w_ie = np.array([0.0, _W_IE * c, _W_IE * s])
-    w_en = np.array([-vN / Rm, vE / Rn, vE * t / Rn])
-    d_ie_dp = np.zeros((3, 3))  # columns: lat, lon, h
-    d_ie_dp[1, 0], d_ie_dp[2, 0] = -_W_IE * s, _W_IE * c
-    d_en_dp = np.zeros((3, 3))
-    d_en_dp[0, 0] = vN * dR_M / Rm**2
-    d_en_dp[1, 0] = -vE * dR_N / Rn**2
-    d_en_dp[2, 0] = vE * (1.0 / (c * c * Rn) - t * dR_N / Rn**2)
-    d_en_dp[0, 2] = vN / Rm**2
-    d_en_dp[1, 2] = -vE / Rn**2
-    d_en_dp[2, 2] = -vE * t / Rn**2
-    d_en_dv = np.zeros((3, 3))
-    d_en_dv[0, 1] = -1.0 / Rm
-    d_en_dv[1, 0] = 1.0 / Rn
-    d_en_dv[2, 0] = t / Rn
+    # Earth rate w_ie = [0, W c, W s], transport rate w_en and their partial derivatives (d_*_dp:
+    # columns lat, lon, h; the lon column is zero)
+    ie1, ie2 = _W_IE * c, _W_IE * s
+    en0, en1, en2 = -vN / Rm, vE / Rn, vE * t / Rn
+    ie_l1, ie_l2 = -_W_IE * s, _W_IE * c  # d w_ie / d lat (rows 1, 2)
+    en_l0 = vN * dR_M / Rm**2  # d w_en / d lat
+    en_l1 = -vE * dR_N / Rn**2
+    en_l2 = vE * (1.0 / (c * c * Rn) - t * dR_N / Rn**2)
+    en_h0 = vN / Rm**2  # d w_en / d h
+    en_h1 = -vE / Rn**2
+    en_h2 = -vE * t / Rn**2
+    ev01 = -1.0 / Rm  # d w_en / d v: [0, 1], [1, 0], [2, 0]
+    ev10 = 1.0 / Rn
+    ev20 = t / Rn
     dg_dlat, dg_dh = gravity_derivatives(lat, h)
-    vx = _skew(v)
-
-    w_in = np.empty(3)  # w_ie + w_en
-    w_2 = np.empty(3)  # 2 w_ie + w_en
-    d_2 = np.empty((3, 3))  # 2 d w_ie + d w_en
-    for i in range(3):
-        w_in[i] = w_ie[i] + w_en[i]
-        w_2[i] = 2.0 * w_ie[i] + w_en[i]
-        for j in range(3):
-            d_2[i, j] = 2.0 * d_ie_dp[i, j] + d_en_dp[i, j]
-    sk_in, sk_f, sk_2 = _skew(w_in), _skew(f_n), _skew(w_2)
-    vx_en = _mm3(vx, d_en_dv)
-    dvp = _mm3(vx, d_2)
-    dvp[2, 0] -= dg_dlat  # g_n = [0, 0, -g(lat, h)]
-    dvp[2, 2] -= dg_dh
-    # The blocks element by element (the same values as the array expressions): an array
-    # assigned to a slice makes numba compile its shape-mismatch message, seconds on a cold cache.
+    # w_in = w_ie + w_en, w_2 = 2 w_ie + w_en, d_2 = 2 d w_ie + d w_en (lat and h columns)
+    in0, in1, in2 = 0.0 + en0, ie1 + en1, ie2 + en2
+    w20, w21, w22 = 2.0 * 0.0 + en0, 2.0 * ie1 + en1, 2.0 * ie2 + en2
+    d2_l0, d2_l1, d2_l2 = 2.0 * 0.0 + en_l0, 2.0 * ie_l1 + en_l1, 2.0 * ie_l2 + en_l2
+    d2_h0, d2_h1, d2_h2 = 2.0 * 0.0 + en_h0, 2.0 * 0.0 + en_h1, 2.0 * 0.0 + en_h2
     a0, v0, p0, g0, c0 = ATT.start, VEL.start, POS.start, GYRO.start, ACC.start
+    # attitude: phi' = -omega_in x phi + d omega_in - C_nb eps
+    out[a0 + 0, a0 + 1] = in2  # -[w_in x]
+    out[a0 + 0, a0 + 2] = -in1
+    out[a0 + 1, a0 + 0] = -in2
+    out[a0 + 1, a0 + 2] = in0
+    out[a0 + 2, a0 + 0] = in1
+    out[a0 + 2, a0 + 1] = -in0
+    out[a0 + 0, v0 + 1] = ev01
+    out[a0 + 1, v0 + 0] = ev10
+    out[a0 + 2, v0 + 0] = ev20
+    out[a0 + 0, p0 + 0] = 0.0 + en_l0
+    out[a0 + 1, p0 + 0] = ie_l1 + en_l1
+    out[a0 + 2, p0 + 0] = ie_l2 + en_l2
+    out[a0 + 0, p0 + 2] = 0.0 + en_h0
+    out[a0 + 1, p0 + 2] = 0.0 + en_h1
+    out[a0 + 2, p0 + 2] = 0.0 + en_h2
+    # velocity: dv' = f_n x phi - (2 w_ie + w_en) x dv + v x (2 d w_ie + d w_en) + dg + C_nb nabla
+    f0, f1, f2 = f_n[0], f_n[1], f_n[2]
+    out[v0 + 0, a0 + 1] = -f2  # [f_n x]
+    out[v0 + 0, a0 + 2] = f1
+    out[v0 + 1, a0 + 0] = f2
+    out[v0 + 1, a0 + 2] = -f0
+    out[v0 + 2, a0 + 0] = -f1
+    out[v0 + 2, a0 + 1] = f0
+    # [v x] d w_en / d v - [w_2 x]; [v x] = [[0, -vU, vN], [vU, 0, -vE], [-vN, vE, 0]]
+    out[v0 + 0, v0 + 0] = (0.0 * 0.0 + -vU * ev10 + vN * ev20) - 0.0
+    out[v0 + 0, v0 + 1] = (0.0 * ev01 + -vU * 0.0 + vN * 0.0) - -w22
+    out[v0 + 0, v0 + 2] = (0.0 * 0.0 + -vU * 0.0 + vN * 0.0) - w21
+    out[v0 + 1, v0 + 0] = (vU * 0.0 + 0.0 * ev10 + -vE * ev20) - w22
+    out[v0 + 1, v0 + 1] = (vU * ev01 + 0.0 * 0.0 + -vE * 0.0) - 0.0
+    out[v0 + 1, v0 + 2] = (vU * 0.0 + 0.0 * 0.0 + -vE * 0.0) - -w20
+    out[v0 + 2, v0 + 0] = (-vN * 0.0 + vE * ev10 + 0.0 * ev20) - -w21
+    out[v0 + 2, v0 + 1] = (-vN * ev01 + vE * 0.0 + 0.0 * 0.0) - w20
+    out[v0 + 2, v0 + 2] = (-vN * 0.0 + vE * 0.0 + 0.0 * 0.0) - 0.0
+    # [v x] d_2 (lat and h columns; the lon column is zero), gravity
+    out[v0 + 0, p0 + 0] = 0.0 * d2_l0 + -vU * d2_l1 + vN * d2_l2
+    out[v0 + 1, p0 + 0] = vU * d2_l0 + 0.0 * d2_l1 + -vE * d2_l2
+    out[v0 + 2, p0 + 0] = (-vN * d2_l0 + vE * d2_l1 + 0.0 * d2_l2) - dg_dlat
+    out[v0 + 0, p0 + 2] = 0.0 * d2_h0 + -vU * d2_h1 + vN * d2_h2
+    out[v0 + 1, p0 + 2] = vU * d2_h0 + 0.0 * d2_h1 + -vE * d2_h2
+    out[v0 + 2, p0 + 2] = (-vN * d2_h0 + vE * d2_h1 + 0.0 * d2_h2) - dg_dh
     for i in range(3):
         for j in range(3):
-            # attitude: phi' = -omega_in x phi + d omega_in - C_nb eps
-            out[a0 + i, a0 + j] = -sk_in[i, j]
-            out[a0 + i, v0 + j] = d_en_dv[i, j]
-            out[a0 + i, p0 + j] = d_ie_dp[i, j] + d_en_dp[i, j]
             out[a0 + i, g0 + j] = -C[i, j]
-            # velocity: dv' = f_n x phi - (2 w_ie + w_en) x dv + v x (2 d w_ie + d w_en) + dg + C_nb nabla
-            out[v0 + i, a0 + j] = sk_f[i, j]
-            out[v0 + i, v0 + j] = vx_en[i, j] - sk_2[i, j]
-            out[v0 + i, p0 + j] = dvp[i, j]
             out[v0 + i, c0 + j] = C[i, j]
     # position: [lat, lon, h]' = [v_N / (R_M + h), v_E / ((R_N + h) cos lat), v_U]
     out[DLAT, VEL.start + 1] = 1.0 / Rm
@@ -487,22 +507,44 @@ def _series(F_c, Q_c, dt, order):
 
 @njit(cache=True)
 def _series_core(F_c, Q_c, dt, order):
-    # Phi = I + A + A^2/2 + ..., A = F dt; Qd = Q dt + L(Q) dt^2/2 + ..., L(X) = F X + (F X)'
-    # (= F X + X F' for a symmetric X: Q is taken as (Q + Q') / 2, so every L^k(Q) and Qd are
-    # formed on their upper triangle and mirrored, exactly symmetric). The products have the
-    # sparse F on the left, A^k/k! = (A/k) (A^(k-1)/(k-1)!) and F L, by nav.kernels.mat_mul,
-    # which skips F's zeros. Loops, not array expressions (which take numba several times
-    # longer to compile).
+    """:func:`_series_into` with its own outputs and work arrays: ``(Phi, Qd)``."""
     n = F_c.shape[0]
-    A = np.empty((n, n))
-    Ak = np.empty((n, n))
-    Phi = np.empty((n, n))
-    Qd = np.empty((n, n))
-    L = np.empty((n, n))
+    Phi, Qd = np.empty((n, n)), np.empty((n, n))
+    _series_into(F_c, Q_c, dt, order, Phi, Qd, *_series_work(n))
+    return Phi, Qd
+
+
+@njit(cache=True)
+def _series_work(n):
+    """Work arrays of :func:`_series_into` for ``n`` states (allocated once by a loop that
+    discretizes at every epoch)."""
+    return (np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n)),
+            np.empty(n + 1, dtype=np.int64), np.empty(n * n, dtype=np.int64), np.empty(n * n), np.empty(n * n))
+
+
+@njit(cache=True)
+def _series_into(F_c, Q_c, dt, order, Phi, Qd, term, tmp, L, FL, ptr, idx, val_f, val_a):
+    """The truncated series of :func:`discretize` into ``Phi``, ``Qd`` (n, n), with the work
+    arrays of :func:`_series_work`.
+
+    Phi = I + A + A^2/2 + ..., A = F dt; Qd = Q dt + L(Q) dt^2/2 + ..., L(X) = F X + (F X)'
+    (= F X + X F' for a symmetric X: Q is taken as (Q + Q') / 2, so every L^k(Q) and Qd are
+    formed on their upper triangle and mirrored, exactly symmetric). The products have the
+    sparse F on the left, A^k/k! = (A/k) (A^(k-1)/(k-1)!) and F L, over F's non-zeros found
+    once (:func:`nav.kernels.sparse_rows`, :func:`nav.kernels.sparse_mat_mul_into`: the same
+    operations in the same order as :func:`nav.kernels.mat_mul` of ``A / k`` and ``F``, so the
+    same numbers, without the 225 tests and the allocation of each product; a term's rows of
+    the sensor states, diagonal as F's, enter by their diagonal alone). Loops, not array
+    expressions (which take numba several times longer to compile).
+    """
+    n = F_c.shape[0]
+    K.sparse_rows(F_c, ptr, idx, val_f)
+    for c in range(ptr[n]):
+        val_a[c] = val_f[c] * dt  # = A[i, k]
     for i in range(n):
         for j in range(n):
             a = F_c[i, j] * dt
-            A[i, j] = a
+            term[i, j] = a
             Phi[i, j] = (1.0 if i == j else 0.0) + a
         for j in range(i, n):
             q = 0.5 * (Q_c[i, j] + Q_c[j, i])
@@ -510,19 +552,13 @@ def _series_core(F_c, Q_c, dt, order):
             L[j, i] = q
             Qd[i, j] = q * dt
             Qd[j, i] = q * dt
-    term = A
+    s = K.diagonal_tail(ptr, idx)  # F's rows s.. (the sensor states) are diagonal, and so every term's
     for k in range(2, order + 1):
-        r = 1.0 / k
-        for i in range(n):
-            for j in range(n):
-                Ak[i, j] = A[i, j] * r
-        term = K.mat_mul(Ak, term)
-        for i in range(n):
-            for j in range(n):
-                Phi[i, j] += term[i, j]
+        K.sparse_mat_mul_diag_into(ptr, idx, val_a, 1.0 / k, term, tmp, s, Phi)  # (A / k) term, Phi += it
+        term, tmp = tmp, term
     fac = dt
     for k in range(2, order + 1):
-        FL = K.mat_mul(F_c, L)
+        K.sparse_mat_mul_into(ptr, idx, val_f, 1.0, L, FL)  # F L
         fac = fac * dt / k
         for i in range(n):
             for j in range(i, n):
@@ -532,7 +568,6 @@ def _series_core(F_c, Q_c, dt, order):
                 q = Qd[i, j] + x * fac
                 Qd[i, j] = q
                 Qd[j, i] = q
-    return Phi, Qd
 
 
 def discretize(F_c, Q_c, dt: float, order: int = DISCRETIZATION_ORDER) -> tuple[np.ndarray, np.ndarray]:

@@ -7,6 +7,22 @@ Python engine of :class:`nav.integration.SinsBdii` (filterpy) uses the small hel
 so both engines share the record layout (the ``_C_*`` columns), the fix queue layout (``_F_*``)
 and the measurement, feedback and record code. ``tests/test_filter_fast.py`` holds the compiled
 engine to the filterpy one.
+
+Where an epoch's time goes (1 Hz, 15 states, the 5-hour paper flight; each part timed alone in
+a compiled loop on one core of the 2-core bench machine, before -> now): the discretization
+(series of order 5: eight 15 x 15 products with the sparse ``F`` on the left) about 5 us, the
+same within this machine's noise (the products' zero tests and allocations were not its cost);
+the Joseph update with its gate 2.9 -> 2.5 us; ``Phi P Phi' + Qd`` 2.5 -> 2.1 us; ``F`` 0.65 ->
+0.1 us (scalars, not fourteen 3 x 3 temporaries); the interval sums for ``F`` over the 100
+pairs 0.9 -> 0.4 us (the SINS writes into the block's outputs, the mean DCM from the mean
+quaternion products); the Python side of a block (fix queue, records, the block's new output
+arrays) about 2.8 -> 1.6 us per epoch. The filter adds about 20 us per epoch before, 16 us
+now, to the pure SINS's 16 to 22 us (the replay's ``timing_s``, medians of 5 alternating in one
+process: added over pure SINS 1.05 before, 0.86 now). The products find ``F``'s and ``Phi``'s
+non-zeros once per epoch (:func:`nav.kernels.sparse_rows`) in work arrays allocated once per
+block, the same operations in the same order as before; the update's last two Joseph terms
+(:func:`nav.kalman._update_single`) and the mean DCM are the same equations rounded another
+way (1e-14 of P's scale from filterpy's over the 30-minute paper flight).
 """
 
 from __future__ import annotations
@@ -18,7 +34,7 @@ from numba import njit
 
 from . import errorstate as E
 from . import kernels as K
-from .kalman import _update_single, h_columns, predict_inplace
+from .kalman import _update_single, h_columns, predict_sparse, predict_work
 
 _GYRO, _ACC = E.GYRO, E.ACC
 
@@ -74,6 +90,54 @@ def _accumulate(acc, pos, vel, quat, f_n, out_pos, out_vel, out_quat, o):
         for r in range(3):
             for c in range(3):
                 acc[9 + 3 * r + c] += C[r][c]
+
+
+@njit(cache=True)
+def _accumulate_sums(acc, pos, vel, quat, f_n):
+    """The compiled loop's interval sums, ``acc`` (19,) ``+= [1, lat, h, v(3), f_n(3), ww, xx, yy,
+    zz, wx, wy, wz, xy, xz, yz]`` over the pairs the SINS wrote straight into the block's outputs
+    (:func:`_sins_segment`): the quaternion's ten products instead of :func:`_accumulate`'s
+    nine DCM entries (the DCM is quadratic in ``q``: its mean is the DCM formula of the mean
+    products, :func:`_interval_means_q`; the same value to rounding, with half the work)."""
+    for i in range(pos.shape[0]):
+        acc[0] += 1.0
+        acc[1] += pos[i, 0]
+        acc[2] += pos[i, 2]
+        for j in range(3):
+            acc[3 + j] += vel[i, j]
+            acc[6 + j] += f_n[i, j]
+        w, x, y, z = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        acc[9] += w * w
+        acc[10] += x * x
+        acc[11] += y * y
+        acc[12] += z * z
+        acc[13] += w * x
+        acc[14] += w * y
+        acc[15] += w * z
+        acc[16] += x * y
+        acc[17] += x * z
+        acc[18] += y * z
+
+
+@njit(cache=True)
+def _interval_means_q(acc, v, f, C, Fm):
+    """:func:`_interval_means` of :func:`_accumulate_sums`' sums: ``C`` is
+    :func:`nav.kernels.q_to_dcm`'s formula of the mean quaternion products."""
+    Fm[:] = 0.0
+    c = acc[0]
+    lat = acc[1] / c
+    h = acc[2] / c
+    for j in range(3):
+        v[j] = acc[3 + j] / c
+        f[j] = acc[6 + j] / c
+    ww, xx, yy, zz = acc[9] / c, acc[10] / c, acc[11] / c, acc[12] / c
+    wx, wy, wz = acc[13] / c, acc[14] / c, acc[15] / c
+    xy, xz, yz = acc[16] / c, acc[17] / c, acc[18] / c
+    C[0, 0], C[0, 1], C[0, 2] = ww + xx - yy - zz, 2.0 * (xy - wz), 2.0 * (xz + wy)
+    C[1, 0], C[1, 1], C[1, 2] = 2.0 * (xy + wz), ww - xx + yy - zz, 2.0 * (yz - wx)
+    C[2, 0], C[2, 1], C[2, 2] = 2.0 * (xz - wy), 2.0 * (yz + wx), ww - xx - yy + zz
+    acc[:] = 0.0
+    return lat, h
 
 
 @njit(cache=True)
@@ -276,18 +340,22 @@ def _block_update(st, x, P, fixes, i, t_now, H, z, r, R, y, S, thr, rec, feedbac
 
 
 @njit(cache=True)
-def _sins_segment(st, dth, dv, hr, off, k, ts, algo, vmode, k1, k2, k3, acc, out_pos, out_vel, out_quat, o, feedback, x):
+def _sins_segment(st, dth, dv, hr, off, k, ts, algo, vmode, k1, k2, k3, acc, out_pos, out_vel, out_quat, o, feedback, x,
+                  h_pairs, f_n):
     """The SINS over pairs ``off .. off + k - 1`` of a block (:meth:`SinsBdii._advance`): outputs
-    to rows ``o ..`` of ``out_*``, interval sums into ``acc``; returns ``o + k``."""
-    pos, vel, quat, f_n = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 4)), np.empty((k, 3))
-    h_pairs = np.empty(k)  # (contiguous: sins_run is then the pure SINS's own compiled version)
-    for i in range(k):
-        h_pairs[i] = hr[2 * (off + i) + 1]
+    straight to rows ``o ..`` of ``out_*``, interval sums into ``acc``; returns ``o + k``.
+    ``h_pairs`` (>= k,) and ``f_n`` (>= k, 3) are work arrays."""
+    hp, fn = h_pairs[:k], f_n[:k]
+    if hr.shape[0]:  # (an empty hr: the SINS reads no reference height, hp is not read)
+        for i in range(k):
+            hp[i] = hr[2 * (off + i) + 1]
+    pos, vel, quat = out_pos[o:o + k], out_vel[o:o + k], out_quat[o:o + k]
+    # (contiguous arrays throughout: sins_run is then the pure SINS's own compiled version)
     K.sins_run(st, dth[2 * off:2 * (off + k)], dv[2 * off:2 * (off + k)], ts, algo, vmode, k1, k2, k3,
-               h_pairs, np.empty(0), pos, vel, quat, f_n)
-    _accumulate(acc, pos, vel, quat, f_n, out_pos, out_vel, out_quat, o)
+               hp, np.empty(0), pos, vel, quat, fn)
+    _accumulate_sums(acc, pos, vel, quat, fn)
     if not feedback:  # (x as _record_epoch passes it: one compiled version)
-        _correct_pairs(out_pos[o:o + k], out_vel[o:o + k], out_quat[o:o + k], x.reshape((x.shape[0], 1))[:, 0])
+        _correct_pairs(pos, vel, quat, x.reshape((x.shape[0], 1))[:, 0])
     return o + k
 
 
@@ -311,8 +379,13 @@ def _run_block(st, dth, dv, hr, ts, algo, vmode, k1, k2, k3, u, fixes, fix_p, t0
     Fm, Qc = np.zeros((n_st, n_st)), np.zeros((n_st, n_st))
     z, r, R = np.empty(6), np.empty(6), np.zeros((6, 6))
     y, S = np.empty(6), np.empty((6, 6))
+    Phi, Qd = np.empty((n_st, n_st)), np.empty((n_st, n_st))
+    sw = E._series_work(n_st)  # work arrays, allocated once per block
+    pw = predict_work(n_st)
     now = u[_U_NOW]
     avail = now + dth.shape[0] // 2
+    seg = max(1, min(prop_pairs, dth.shape[0] // 2))  # a segment ends at the next epoch: at most prop_pairs
+    h_pairs, f_n = np.empty(seg), np.empty((seg, 3))
     off = now - now  # pairs of this block done (an int64 from the start, not a literal 0)
     while True:
         # the next event (SinsBdii._next_event)
@@ -330,7 +403,7 @@ def _run_block(st, dth, dv, hr, ts, algo, vmode, k1, k2, k3, u, fixes, fix_p, t0
         k = min(ev, avail) - now  # the SINS to the event (or to the block's end: no event in it)
         if k > 0:
             u[_U_MOUT] = _sins_segment(st, dth, dv, hr, off, k, ts, algo, vmode, k1, k2, k3, acc, out_pos, out_vel,
-                                       out_quat, u[_U_MOUT], feedback, x)
+                                       out_quat, u[_U_MOUT], feedback, x, h_pairs, f_n)
             off += k
             now += k
         if ev > avail:
@@ -339,11 +412,11 @@ def _run_block(st, dth, dv, hr, ts, algo, vmode, k1, k2, k3, u, fixes, fix_p, t0
         pair = ev
         dt = (pair - u[_U_COV]) * T
         if dt > 0.0:
-            lat, h = _interval_means(acc, v, f, C, Fm)
+            lat, h = _interval_means_q(acc, v, f, C, Fm)
             E._F_into(Fm, lat, h, v, f, C, inv_tau_g, inv_tau_a, k1, k2)
             E._gqg_into(Qc, C, qc)
-            Phi, Qd = E._series_core(Fm, Qc, dt, order)
-            predict_inplace(x, P, Phi, Qd)
+            E._series_into(Fm, Qc, dt, order, Phi, Qd, sw[0], sw[1], sw[2], sw[3], sw[4], sw[5], sw[6], sw[7])
+            predict_sparse(x, P, Phi, Qd, pw[0], pw[1], pw[2], pw[3], pw[4], pw[5])  # = predict_inplace
             u[_U_PRED] += 1
         u[_U_COV] = pair
         kk = u[_U_K]

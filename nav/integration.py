@@ -88,6 +88,8 @@ PROPAGATION_S = 1.0
 #: Kalman engine of :class:`SinsBdii` when none is given (``"compiled"`` or ``"filterpy"``;
 #: bench/replay_paper.py sets it to time the filterpy reference in the same run).
 DEFAULT_ENGINE = "compiled"
+#: The compiled loop's reference heights when the SINS reads none (vertical channel "free").
+_NO_H = np.empty(0)
 #: Vertical-channel modes :class:`SinsBdii` supports (see :class:`SinsBdii`).
 VERTICAL_MODES = ("free", "baro")
 
@@ -297,7 +299,7 @@ class SinsBdii:
         self.prop_pairs = max(1, int(round(self.propagation_s / self.T)))
         self._n = 0  # increments given to the SINS
         self._cov_pair = 0  # pair count of the last covariance epoch
-        self._acc = np.zeros(18)
+        self._acc = np.zeros(19)  # interval sums (compiled engine: _accumulate_sums' 19, Python: _accumulate's 18)
         self._H = E.measurement_matrix(lat, h)
         self._inv_tau_g = 1.0 / self.sensor.gyro_tau_s
         self._inv_tau_a = 1.0 / self.sensor.acc_tau_s
@@ -432,14 +434,15 @@ class SinsBdii:
         of :meth:`run` (:meth:`_next_event`, :meth:`_advance`, :meth:`_epoch`)."""
         n = dth.shape[0]
         sins = self.sins
-        hr = np.zeros(n) if hr is None else hr
         if sins._pending is not None:  # (the SINS's own held-over increment, as Sins.run keeps it)
             p_th, p_dv, p_h, _ = sins._pending
             sins._pending = None
-            dth, dv, hr = np.vstack([p_th, dth]), np.vstack([p_dv, dv]), np.concatenate([p_h, hr])
+            dth, dv = np.vstack([p_th, dth]), np.vstack([p_dv, dv])
+            hr = None if hr is None else np.concatenate([p_h, hr])
         if dth.shape[0] % 2:
-            sins._pending = (dth[-1:].copy(), dv[-1:].copy(), hr[-1:].copy(), np.zeros(1))
-            dth, dv, hr = dth[:-1], dv[:-1], hr[:-1]
+            sins._pending = (dth[-1:].copy(), dv[-1:].copy(), np.zeros(1) if hr is None else hr[-1:].copy(), np.zeros(1))
+            dth, dv, hr = dth[:-1], dv[:-1], None if hr is None else hr[:-1]
+        hr = _NO_H if hr is None else hr  # (without a baro loop the SINS reads no reference height)
         kf = self.kf
         x = np.ascontiguousarray(kf.kf.x[:, 0], dtype=float).copy()
         P = np.array(kf.kf.P, dtype=float, order="C")  # fresh: no caller's array changes under it
@@ -581,7 +584,9 @@ class SinsBdii:
         if m:
             idx = np.arange(self._p_first, self._p_first + m)
             pos, vel, quat = (a if a.shape[0] == m else a[:m] for a in self._out)
-            pairs = PairSolutions(self.t0 + idx * self.T, idx, pos, vel, quat)
+            t = idx * self.T
+            t += self.t0  # (= t0 + idx T, without another temporary of the block's length)
+            pairs = PairSolutions(t, idx, pos, vel, quat)
         else:
             z3 = np.zeros((0, 3))
             pairs = PairSolutions(np.zeros(0), np.zeros(0, np.int64), z3, z3, np.zeros((0, 4)))

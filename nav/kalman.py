@@ -21,7 +21,8 @@ non-optimal K"). This adapter adds:
 symmetric ``P``) compiled (numba) on a 1-D ``x`` and ``P`` changed in place, the products
 formed in another order (skipping the zeros of ``Phi``, ``H`` and ``I - K H``, symmetric
 results on their upper triangle): what the SINS/BDII filter's compiled block loop
-(:mod:`nav.integration`) calls at every epoch without going back to Python, and the default
+(:mod:`nav.integration`) calls at every epoch without going back to Python (the prediction as
+:func:`predict_sparse`, the same numbers with work arrays the loop allocates once), and the default
 ``engine="compiled"`` of :class:`ErrorStateKF`. filterpy stays the reference
 (``engine="filterpy"``): ``tests/test_filter_fast.py`` holds the two to 1e-9 relative on ``x``
 and ``P`` over whole flights (measured: 1e-12 over the 5-hour paper flight).
@@ -158,6 +159,40 @@ def predict_inplace(x, P, Phi, Qd):
 
 
 @njit(cache=True)
+def predict_work(n):
+    """Work arrays of :func:`predict_sparse` for ``n`` states (allocated once by a loop that
+    predicts at every epoch)."""
+    return (np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty(n + 1, dtype=np.int64),
+            np.empty(n * n, dtype=np.int64), np.empty(n * n))
+
+
+@njit(cache=True)
+def predict_sparse(x, P, Phi, Qd, xn, M, MT, ptr, idx, val):
+    """:func:`predict_inplace` with the work arrays of :func:`predict_work`: the same numbers
+    (the same operations in the same order), ``Phi``'s non-zeros found once
+    (:func:`nav.kernels.sparse_rows`) for its three products, and ``Phi (Phi P)'`` formed row
+    by row from ``(Phi P)'`` (its upper triangle, mirrored), without allocating."""
+    n = x.shape[0]
+    K.sparse_rows(Phi, ptr, idx, val)
+    for i in range(n):  # x = Phi x (Phi's zeros add nothing)
+        s = 0.0
+        for c in range(ptr[i], ptr[i + 1]):
+            s += val[c] * x[idx[c]]
+        xn[i] = s
+    K.sparse_mat_mul_into(ptr, idx, val, 1.0, P, M)  # M = Phi P
+    for i in range(n):
+        x[i] = xn[i]
+        for j in range(n):
+            MT[j, i] = M[i, j]
+    K.sparse_mat_mul_into(ptr, idx, val, 1.0, MT, M)  # M = Phi (Phi P)': sum_k Phi[i, k] M[j, k], k increasing
+    for i in range(n):  # its upper triangle (+ (Qd + Qd')/2), mirrored
+        for j in range(i, n):
+            s = M[i, j] + 0.5 * (Qd[i, j] + Qd[j, i])
+            P[i, j] = s
+            P[j, i] = s
+
+
+@njit(cache=True)
 def h_columns(H):
     """``(single, cols, hv)``: whether every row ``r`` of ``H`` has at most one non-zero, and
     its column ``cols[r]`` and value ``hv[r]`` (``0, 0.0`` for a zero row), for
@@ -182,8 +217,9 @@ def h_columns(H):
 def _update_single(x, P, z, cols, hv, R, threshold, y, S):
     """:func:`update_inplace` for an ``H`` whose row ``r`` is ``hv[r]`` at column ``cols[r]`` and
     zero elsewhere: the products with ``H`` are single products, ``(I - K H) P = P - K (H P)``,
-    ``M (I - K H)' = M - (M H') K'``, and the two symmetric terms are formed on their upper
-    triangle and mirrored."""
+    ``M (I - K H)' = M - (M H') K'``, and the Joseph form's two last terms are formed together,
+    ``M - (M H') K' + (K R) K' = M + (K R - M H') K'`` (``K R`` a column scaling for a diagonal
+    ``R``), on its upper triangle and mirrored."""
     n = x.shape[0]
     m = z.shape[0]
     for r in range(m):
@@ -220,29 +256,33 @@ def _update_single(x, P, z, cols, hv, R, threshold, y, S):
                 c = cols[r]
                 for j in range(n):
                     M[i, j] -= a * P[c, j]
-    # M H' (n, m) and K R (n, m)
-    MHT = np.empty((n, m))
-    KR = np.zeros((n, m))
+    # D = K R - M H' (n, m): P = M - (M H') K' + (K R) K' = M + D K'
+    diag_r = True
+    for r in range(m):
+        for q in range(m):
+            if q != r and R[q, r] != 0.0:
+                diag_r = False
+    D = np.empty((n, m))
     for i in range(n):
         for r in range(m):
-            MHT[i, r] = M[i, cols[r]] * hv[r]
-            s = 0.0
-            for q in range(m):
-                s += Kg[i, q] * R[q, r]
-            KR[i, r] = s
+            if diag_r:  # (the filters' R: K R is a column scaling)
+                s = Kg[i, r] * R[r, r]
+            else:
+                s = 0.0
+                for q in range(m):
+                    s += Kg[i, q] * R[q, r]
+            D[i, r] = s - M[i, cols[r]] * hv[r]
     for i in range(n):
         s = 0.0
         for r in range(m):
             s += Kg[i, r] * y[r]
         x[i] = x[i] + s
-    for i in range(n):  # P = M - (M H') K' + (K R) K', upper triangle mirrored
+    for i in range(n):  # P = M + D K', upper triangle mirrored
         for j in range(i, n):
             a = 0.0
-            b = 0.0
             for r in range(m):
-                a += MHT[i, r] * Kg[j, r]
-                b += KR[i, r] * Kg[j, r]
-            v = (M[i, j] - a) + b
+                a += D[i, r] * Kg[j, r]
+            v = M[i, j] + a
             P[i, j] = v
             P[j, i] = v
     return True, nis

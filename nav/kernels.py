@@ -393,3 +393,77 @@ def mat_mul(A, B):
                 for j in range(p):
                     C[i, j] += a * B[k, j]
     return C
+
+
+@njit(cache=True)
+def sparse_rows(A, ptr, idx, val):
+    """The non-zeros of ``A`` (n, m) row by row (compressed sparse rows), into preallocated
+    ``ptr`` (n + 1,) int64, ``idx`` (n m,) int64 and ``val`` (n m,): row ``i``'s entries are
+    ``val[ptr[i]:ptr[i + 1]]`` at columns ``idx[...]``, in increasing column. Built once for a
+    matrix that several products take as their left factor (:func:`sparse_mat_mul_into`)."""
+    n, m = A.shape
+    c = 0
+    for i in range(n):
+        ptr[i] = c
+        for k in range(m):
+            a = A[i, k]
+            if a != 0.0:
+                idx[c] = k
+                val[c] = a
+                c += 1
+    ptr[n] = c
+
+
+@njit(cache=True)
+def sparse_mat_mul_into(ptr, idx, val, r, B, C):
+    """``C = (r A) B`` for ``A`` given by :func:`sparse_rows`, into ``C`` (n, p): each entry the
+    sum of ``(val * r) B[k, j]`` over the row's non-zeros in increasing ``k``, i.e. exactly
+    :func:`mat_mul` of the matrix whose entries are ``A[i, k] * r`` (the same operations in
+    the same order), without allocating and without testing every entry of ``A`` again."""
+    n = ptr.shape[0] - 1
+    p = B.shape[1]
+    for i in range(n):
+        for j in range(p):
+            C[i, j] = 0.0
+        for c in range(ptr[i], ptr[i + 1]):
+            a = val[c] * r
+            k = idx[c]
+            for j in range(p):
+                C[i, j] += a * B[k, j]
+
+
+@njit(cache=True)
+def diagonal_tail(ptr, idx):
+    """The first row ``s`` from which every row of a :func:`sparse_rows` matrix has no
+    non-zero off its diagonal (``n`` if the last row has one): the error-state ``F``'s sensor
+    rows ``x' = -x / tau``, which keep the rows ``s ..`` of every power of ``F`` diagonal."""
+    n = ptr.shape[0] - 1
+    s = n
+    while s > 0:
+        i = s - 1
+        if ptr[i + 1] - ptr[i] > 1 or (ptr[i + 1] > ptr[i] and idx[ptr[i]] != i):
+            break
+        s = i
+    return s
+
+
+@njit(cache=True)
+def sparse_mat_mul_diag_into(ptr, idx, val, r, B, C, s, S):
+    """:func:`sparse_mat_mul_into` for a ``B`` whose rows ``s ..`` are zero off the diagonal
+    (:func:`diagonal_tail`): the same numbers, without the products with those zeros; and
+    ``S += C`` (row by row, while the row is at hand)."""
+    n = ptr.shape[0] - 1
+    p = B.shape[1]
+    for i in range(n):
+        for j in range(p):
+            C[i, j] = 0.0
+        for c in range(ptr[i], ptr[i + 1]):
+            a = val[c] * r
+            k = idx[c]
+            if k < s:
+                for j in range(p):
+                    C[i, j] += a * B[k, j]
+            else:
+                C[i, k] += a * B[k, k]
+        for j in range(p):
+            S[i, j] += C[i, j]

@@ -11,6 +11,8 @@ correlation's unit) and ``x`` relative to the largest magnitude of that state ov
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
@@ -229,3 +231,135 @@ def test_paper_flight_five_hours_agrees_with_filterpy(tmp_path):
     np.testing.assert_array_equal(oa.epochs.accepted, ob.epochs.accepted)
     assert (fa.n_updates, fa.n_rejected) == (fb.n_updates, fb.n_rejected)
     assert fa.n_updates >= 17800  # 18,000 fixes less the 2-minute outage and the refused ones
+
+
+def test_baro_vertical_channel_agrees_with_filterpy(flight):
+    """vertical='baro' (the SINS's baro loop reads a reference height at every pair, the loop
+    terms in F), odd blocks (an increment and its height held over between blocks): the compiled
+    loop's P at every epoch and its fed-back estimates within 1e-9 of filterpy's."""
+    dth, dv, fixes, ini = _inputs(flight)
+    baro = S.BaroAltimeter(S.load_baro_spec("default"), 9).process(flight["t"], flight["h"])
+    k = np.searchsorted(baro.t, flight["t"][1:], side="right") - 1
+    h_ref = baro.h[np.maximum(k, 0)]
+    out = {}
+    for engine in ("compiled", "filterpy"):
+        f = SinsBdii(ini.lat, ini.lon, ini.h, ini.v_n, ini.q_nb, flight["ts"], PAPER_IMU, DEFAULT_INIT,
+                     t0=float(flight["t"][0]), engine=engine, vertical="baro", keep_covariance=True)
+        outs, n, block = [], dth.shape[0], 4097
+        for i0 in range(0, n, block):
+            i1 = min(n, i0 + block)
+            sel = (fixes.t <= flight["t"][i1] + 1e-9) & ((fixes.t > flight["t"][i0] + 1e-9) if i0 else True)
+            outs.append(f.run(dth[i0:i1], dv[i0:i1], fixes.select(sel), h_ref=h_ref[i0:i1]))
+        out[engine] = SinsBdiiOutput.concatenate(outs).epochs
+    ea, eb = out["compiled"], out["filterpy"]
+    np.testing.assert_array_equal(ea.accepted, eb.accepted)
+    assert len(ea) >= 1200 and p_rel(ea.P, eb.P) < TOL
+    assert x_rel(np.c_[ea.gyro_b, ea.acc_b], np.c_[eb.gyro_b, eb.acc_b]) < TOL
+    d = E.nav_error_state(ea.pos, ea.v_n, ea.q_nb, eb.pos, eb.v_n, eb.q_nb)
+    assert np.max(np.abs(d) / eb.sigma[:, :9]) < TOL
+
+
+# -- the compiled loop's cheaper forms of the same products --------------------------------------
+
+
+def _filter_F_Q(rng):
+    """A random navigation state's F and G Qc G' (nav.errorstate), with sensor states of finite
+    and infinite correlation times (zeros on F's diagonal)."""
+    from scipy.spatial.transform import Rotation
+
+    C = np.ascontiguousarray(Rotation.from_euler("zyx", rng.normal(size=3)).as_matrix())
+    tau_g = np.where(rng.random(3) < 0.7, rng.uniform(100, 3000, 3), np.inf)
+    tau_a = np.where(rng.random(3) < 0.7, rng.uniform(100, 3000, 3), np.inf)
+    F = E.F(rng.uniform(-1.3, 1.3), rng.uniform(0, 1e4), rng.normal(size=3) * 150, rng.normal(size=3) + [0, 0, 9.8], C,
+            tau_g, tau_a, baro_gains=None if rng.random() < 0.5 else (0.03, 3e-4, 1e-6))
+    return F, E.GQG(C, rng.uniform(size=12) * 1e-8)
+
+
+def test_sparse_products_are_the_matrix_products():
+    """nav.kernels.sparse_rows / sparse_mat_mul_into (F's non-zeros found once, for the series'
+    products): numpy's matmul to rounding, and nav.kernels.mat_mul (the previous form) bit for
+    bit; the form that skips the zeros of a B with diagonal rows past F's diagonal tail too."""
+    from flightnav.nav import kernels as K
+
+    rng = np.random.default_rng(14)
+    n = E.N_STATES
+    ptr, idx, val = np.empty(n + 1, np.int64), np.empty(n * n, np.int64), np.empty(n * n)
+    for _ in range(20):
+        F, _ = _filter_F_Q(rng)
+        K.sparse_rows(F, ptr, idx, val)
+        assert ptr[-1] == np.count_nonzero(F)
+        s = K.diagonal_tail(ptr, idx)
+        assert s == E.GYRO.start  # the sensor rows x' = -x / tau
+        B = rng.normal(size=(n, n))
+        C = np.empty((n, n))
+        K.sparse_mat_mul_into(ptr, idx, val, 0.25, B, C)
+        np.testing.assert_allclose(C, (0.25 * F) @ B, rtol=1e-13, atol=1e-15 * np.abs(F).max() * np.abs(B).max())
+        np.testing.assert_array_equal(C, K.mat_mul(F * 0.25, B))
+        Bd = B.copy()
+        Bd[s:, :] = np.diag(np.diag(B))[s:, :]  # rows s.. zero off the diagonal, as the series' terms
+        Cd, acc = np.empty((n, n)), np.ones((n, n))
+        K.sparse_mat_mul_diag_into(ptr, idx, val, 0.25, Bd, Cd, s, acc)
+        np.testing.assert_array_equal(Cd, K.mat_mul(F * 0.25, Bd))
+        np.testing.assert_array_equal(acc, 1.0 + Cd)
+
+
+def test_discretization_and_predict_of_the_block_loop_match_their_references():
+    """The block loop's discretization (nav.errorstate._series_into, with its work arrays) and
+    prediction (nav.kalman.predict_sparse): the series of nav.errorstate.discretize in numpy to
+    rounding; filterpy's predict to 1e-12 of P's scale; predict_inplace bit for bit."""
+    rng = np.random.default_rng(15)
+    n = E.N_STATES
+    w = E._series_work(n)
+    pw = KL.predict_work(n)
+    for _ in range(20):
+        F, Q = _filter_F_Q(rng)
+        Phi, Qd = np.empty((n, n)), np.empty((n, n))
+        E._series_into(F, Q, 1.0, E.DISCRETIZATION_ORDER, Phi, Qd, *w)
+        Phi_x, Qd_x, term, L = np.eye(n), np.zeros((n, n)), np.eye(n), 0.5 * (Q + Q.T)  # the series in numpy
+        for k in range(1, E.DISCRETIZATION_ORDER + 1):
+            term = term @ F / k
+            Phi_x = Phi_x + term
+            Qd_x = Qd_x + L / math.factorial(k)
+            L = F @ L + L @ F.T
+        d = np.sqrt(np.diag(Qd_x))
+        assert np.max(np.abs(Phi - Phi_x)) < 1e-14 and np.max(np.abs(Qd - Qd_x) / np.outer(d, d)) < 1e-13
+        assert np.array_equal(Qd, Qd.T)
+        A = rng.normal(size=(n, n))
+        P = A @ A.T + np.eye(n)
+        P = 0.5 * (P + P.T)
+        x = rng.normal(size=n)
+        ref = KalmanFilter(dim_x=n, dim_z=6)
+        ref.x, ref.P = x.reshape(n, 1).copy(), P.copy()
+        ref.predict(F=Phi, Q=Qd)
+        x1, P1 = x.copy(), P.copy()
+        KL.predict_sparse(x1, P1, Phi, Qd, *pw)
+        assert np.array_equal(P1, P1.T)
+        assert p_rel(P1, 0.5 * (ref.P + ref.P.T)) < 1e-12 and np.max(np.abs(x1 - ref.x[:, 0])) < 1e-12 * np.abs(x).max()
+        x2, P2 = x.copy(), P.copy()
+        KL.predict_inplace(x2, P2, Phi, Qd)
+        assert np.array_equal(x1, x2) and np.array_equal(P1, P2)
+
+
+def test_interval_mean_attitude_from_quaternion_products():
+    """The block loop's mean DCM over an interval from the mean of the quaternion's ten products
+    (nav.filterloop._accumulate_sums, _interval_means_q): the mean of nav.attitude's DCMs (numpy)
+    to rounding, the other means exactly as nav.filterloop._accumulate's."""
+    from flightnav.nav import attitude as att
+    from flightnav.nav import filterloop as FLP
+
+    rng = np.random.default_rng(16)
+    m = 100
+    q = att.q_normalize(np.array([1.0, 0.1, -0.2, 0.3]) + 0.05 * rng.normal(size=(m, 4)))
+    pos, vel, f_n = rng.normal(size=(m, 3)), rng.normal(size=(m, 3)) * 100, rng.normal(size=(m, 3))
+    acc_q, acc_c = np.zeros(19), np.zeros(19)
+    FLP._accumulate_sums(acc_q, pos, vel, q, f_n)
+    FLP._accumulate(acc_c, pos, vel, q, f_n, np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 4)), 0)
+    out_q = [np.empty(3), np.empty(3), np.empty((3, 3)), np.ones((15, 15))]
+    out_c = [np.empty(3), np.empty(3), np.empty((3, 3)), np.ones((15, 15))]
+    lat_h_q = FLP._interval_means_q(acc_q, *out_q)
+    lat_h_c = FLP._interval_means(acc_c, *out_c)
+    assert lat_h_q == lat_h_c
+    np.testing.assert_array_equal(out_q[0], out_c[0])
+    np.testing.assert_array_equal(out_q[1], out_c[1])
+    np.testing.assert_allclose(out_q[2], att.q_to_dcm(q).mean(axis=0), rtol=0, atol=1e-15)
+    assert not np.any(acc_q) and not np.any(out_q[3])
