@@ -120,23 +120,22 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
 
 
 def _fly(scenario, output: Path, pending: list[int], *, progress, background_writer, block_steps, overwrite):
-    from .flightfile import BackgroundFlightWriter, FlightWriter, WriterProcess
+    from .flightfile import BackgroundFlightWriter, FlightWriter
 
     if pending:
         raise KeyboardInterrupt
     seeds = derive_seeds(scenario.seed)
-    # the writer's child starts first: its interpreter and imports run on another core while
-    # JSBSim loads and trims the aircraft (it creates no file until the writer below takes it)
-    process = WriterProcess(output) if background_writer else None
+    source = make_source(scenario, seeds)
+    header = dict(**flight_header(scenario, seeds), pilot_source=getattr(source, "name", "pilot"), overwrite=overwrite)
+    # the writer first: its child's start and the .part's creation run on another core while
+    # JSBSim loads and trims the aircraft; if that fails, the writer is discarded (no file)
+    writer = BackgroundFlightWriter(output, **header, wait=False) if background_writer else FlightWriter(output, **header)
     try:
         aircraft = Aircraft(scenario.aircraft, scenario.rates.sim_hz)
         aircraft.initialize(scenario.initial, trim=scenario.trim, freeze_fuel=scenario.freeze_fuel)
-        source = make_source(scenario, seeds)
-        header = dict(**flight_header(scenario, seeds), pilot_source=getattr(source, "name", "pilot"), overwrite=overwrite)
-        writer = BackgroundFlightWriter(output, **header, process=process) if background_writer else FlightWriter(output, **header)
-    finally:
-        if process is not None:
-            process.cancel()  # (a no-op once the writer took it)
+    except BaseException:
+        writer.discard()
+        raise
     sink = FlightFileSink(writer)
     loop = FlightLoop(
         aircraft,

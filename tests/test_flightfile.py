@@ -783,6 +783,38 @@ def test_a_writer_process_started_early(tmp_path):
     new_writer(other).abort()                     # the lock was let go
 
 
+@pytest.mark.parametrize("cls", [FlightWriter, BackgroundFlightWriter])
+def test_discard_leaves_no_file_unless_something_was_written(tmp_path, cls):
+    """``discard()``: a flight that could not start leaves nothing; once rows are in, it keeps
+    them as ``abort()`` does."""
+    kw = {"wait": False} if cls is BackgroundFlightWriter else {}
+    w = cls(tmp_path / "f.h5", META, INITIAL, SEEDS, IMU_ATTRS, "pilot", **kw)
+    w.discard()
+    assert list(tmp_path.iterdir()) == []
+    w.discard()  # idempotent
+    w = cls(tmp_path / "g.h5", META, INITIAL, SEEDS, IMU_ATTRS, "pilot", **kw)
+    w.append(**block(0))
+    w.discard()
+    assert info(recover(tmp_path / "g.h5.part"))["samples"] == 200
+
+
+def test_a_writer_that_does_not_wait_reports_its_start_at_the_first_call(tmp_path):
+    """``wait=False``: the child creates the ``.part`` while the caller goes on; a failure
+    there (here: a ``.part`` left by an earlier run) is raised at the first call, and nothing
+    of the earlier run is touched."""
+    (tmp_path / "f.h5.part").write_bytes(b"earlier run")
+    w = BackgroundFlightWriter(tmp_path / "f.h5", META, INITIAL, SEEDS, IMU_ATTRS, "pilot", wait=False)
+    with pytest.raises(FlightFileError) as e:
+        w.append(**block(0))
+    assert "already exists" in one_line_error(e) and "flightnav recover" in one_line_error(e)
+    assert (tmp_path / "f.h5.part").read_bytes() == b"earlier run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.h5.part"]  # no lock left either
+    w = BackgroundFlightWriter(tmp_path / "g.h5", META, INITIAL, SEEDS, IMU_ATTRS, "pilot", wait=False)
+    for i in range(3):
+        w.append(**block(i))
+    assert w.close("duration") == tmp_path / "g.h5" and info(tmp_path / "g.h5")["samples"] == 600
+
+
 def test_a_killed_writer_holds_no_lock(tmp_path, monkeypatch):
     monkeypatch.setattr(schema, "CHUNK_ROWS", 64)
     path, part, lock = tmp_path / "f.h5", tmp_path / "f.h5.part", tmp_path / "f.h5.lock"

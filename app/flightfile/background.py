@@ -60,6 +60,11 @@ def _child_entry(fd: int) -> None:
     except (EOFError, OSError):
         return
     _child_main(conn, *args)
+    # Everything is closed and the lock let go: end now. The interpreter's own teardown (numba,
+    # h5py, numpy) would keep the caller waiting in close() for about 0.3 s more.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_id_hex, overwrite=False,
@@ -148,6 +153,10 @@ def _child_main(conn, path, meta, initial, seeds, imu_attrs, pilot_source, run_i
                 elif op == "abort":
                     reader.pump(msg[1])
                     store.abort()
+                    conn.send(("ok", None))
+                    return
+                elif op == "discard":  # a flight that never started: no file at all
+                    store.discard()
                     conn.send(("ok", None))
                     return
                 else:
@@ -246,6 +255,11 @@ class BackgroundFlightWriter(WriterContext):
     process : WriterProcess, optional
         The child, started earlier for this path (see :class:`WriterProcess`); by default
         one is started here.
+    wait : bool
+        Wait here for the child to have created the ``.part`` (default). With False the
+        child creates it (about 0.1 s of HDF5 work) while the caller goes on; the first
+        call waits for it, and raises what it would have raised here. A writer that ends up
+        not writing at all is ended with :meth:`discard`.
 
     Notes
     -----
@@ -264,7 +278,8 @@ class BackgroundFlightWriter(WriterContext):
     """
 
     def __init__(self, path, meta: dict, initial: dict, seeds: dict, imu_attrs: dict, pilot_source: str,
-                 *, start_timeout_s: float = 60.0, overwrite: bool = False, process: WriterProcess | None = None):
+                 *, start_timeout_s: float = 60.0, overwrite: bool = False, process: WriterProcess | None = None,
+                 wait: bool = True):
         global _atexit_registered
 
         self.path = pathlib.Path(path)
@@ -290,19 +305,34 @@ class BackgroundFlightWriter(WriterContext):
                 atexit.register(_close_live_writers)
                 _atexit_registered = True
         _live_writers.add(self)
+        self._run_id, self._start_timeout_s = run_id, start_timeout_s
         try:
             self._send((str(self.path), dict(meta), dict(initial), dict(seeds), dict(imu_attrs), pilot_source,
                         run_id.hex(), bool(overwrite), self._lock.fd))
-            self._await("starting", timeout=start_timeout_s)
-            self._journal = JournalWriter(self.part_path, run_id)
         except FlightFileError:
-            self._closed = True
-            try:
-                self._conn.send(("abort", (0, 0)))
-            except Exception:
-                pass
-            self._hang_up(timeout=5.0)
+            self._start_failed()
             raise
+        if wait:
+            self._started()
+
+    def _started(self) -> None:
+        """Wait (once) for the child to have created the ``.part``; then open the journal."""
+        if self._journal is not None:
+            return
+        try:
+            self._await("starting", timeout=self._start_timeout_s)
+            self._journal = JournalWriter(self.part_path, self._run_id)
+        except FlightFileError:
+            self._start_failed()
+            raise
+
+    def _start_failed(self) -> None:
+        self._closed = True
+        try:
+            self._conn.send(("abort", (0, 0)))
+        except Exception:
+            pass
+        self._hang_up(timeout=5.0)
 
     @property
     def pid(self) -> int:
@@ -334,6 +364,8 @@ class BackgroundFlightWriter(WriterContext):
     def _check_child(self) -> None:
         if self._closed:
             raise ValueError(f"flight writer for {self.path} is closed")
+        if self._journal is None:
+            self._started()
         if self._error is None:
             try:
                 while self._poller.poll(0):
@@ -443,6 +475,7 @@ class BackgroundFlightWriter(WriterContext):
         checked = final_attrs(end_reason, end_detail, duration_s, 0, 0.0)  # ValueError here, not in the child
         if duration_s is not None:
             duration_s = float(checked["duration_s"])
+        self._started()
         self._closed = True
         try:
             if self._error is not None:
@@ -455,10 +488,36 @@ class BackgroundFlightWriter(WriterContext):
         finally:
             self._hang_up(timeout=30.0)
 
+    def discard(self) -> None:
+        """End a writer that wrote nothing (a flight that could not start): the child deletes
+        the ``.part`` and exits, and the lock goes. With rows or events written, this is
+        :meth:`abort` (they are kept)."""
+        if self._closed:
+            return
+        if any(self._rows.values()):
+            return self.abort()
+        try:
+            self._started()
+        except FlightFileError:
+            return  # it never created a file
+        self._closed = True
+        try:
+            self._journal.close()
+            self._conn.send(("discard",))
+            self._await("discarding", timeout=60.0)
+        except Exception:
+            pass
+        finally:
+            self._hang_up(timeout=30.0)
+
     def abort(self) -> None:
         """Stop without finishing: the child closes the ``.part`` (for :func:`recover`) and exits."""
         if self._closed:
             return
+        try:
+            self._started()
+        except FlightFileError:
+            return  # it never created a file
         self._closed = True
         try:
             self._journal.close()

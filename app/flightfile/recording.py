@@ -233,6 +233,22 @@ class FlightWriter(WriterContext):
         finally:
             self._lock.release()
 
+    def discard(self) -> None:
+        """End a writer that wrote nothing (a flight that could not start): the ``.part`` and
+        its journal are deleted and the lock goes. With rows or events written, this is
+        :meth:`abort` (they are kept)."""
+        if self._closed:
+            return
+        store = self._store
+        if store.raw_rows or store.events or any(store.count(g) for g in ROW_GROUPS):
+            return self.abort()
+        self._closed = True
+        self._journal.close()
+        try:
+            store.discard()
+        finally:
+            self._lock.release()
+
     def abort(self) -> None:
         """Close the file without finishing it: the ``.part`` stays, readable by :func:`recover`."""
         if self._closed:
