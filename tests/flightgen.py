@@ -1,8 +1,8 @@
 """Deterministic flight rows for the flight-file tests, and a writer to kill.
 
 The rows are identical whatever the block partition (only exactly rounded + and *), so a test
-can compare a file with them bit for bit however it was written. Imported by
-tests/test_flightfile.py; run as a script it is the process the SIGKILL tests kill::
+can compare a file with them bit for bit however it was written; and :func:`die_after`, a kill
+right after some writing. Imported by tests/test_flightfile.py and tests/test_rawjournal.py; run as a script it is the process the SIGKILL tests kill::
 
     python tests/flightgen.py OUT.h5 plain|background
 
@@ -13,6 +13,8 @@ after 30 blocks, until it is killed.
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 
 import numpy as np
@@ -62,6 +64,26 @@ def block(i):
     return dict(truth=truth_rows(200 * i, 200 * i + 200),
                 imu=imu_rows(max(0, 200 * i - 1), 200 * i + 199),
                 pilot=pilot_rows(120 * i, 120 * i + 120))
+
+
+def die_after(fn) -> None:
+    """Run ``fn`` in a forked process, then SIGKILL that process: a kill right after ``fn``.
+
+    Whatever ``fn`` returns (its writer) stays alive until the kill: the writer is never
+    closed, aborted or garbage-collected, as in a killed run."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover (child)
+        try:
+            alive = fn()
+            os.kill(os.getpid(), signal.SIGKILL)
+            del alive
+        except BaseException:
+            import traceback
+
+            traceback.print_exc()
+        os._exit(3)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL, f"forked writer failed ({status})"
 
 
 def write_until_killed(path: str, mode: str) -> None:

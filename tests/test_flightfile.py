@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 from clitools import without_compile_note
-from flightgen import IMU_ATTRS, INITIAL, META, SEEDS, block, imu_rows, pilot_rows, truth_rows
+from flightgen import IMU_ATTRS, INITIAL, META, SEEDS, block, die_after, imu_rows, pilot_rows, truth_rows
 
 from flightnav.app.flightfile import (
     FORMAT,
@@ -97,26 +97,6 @@ def journal_records(part) -> list:
             out.append((path, off, kind, start, rows, nbytes))
             off += journal.HEADER_BYTES + nbytes
     return out
-
-
-def die_after(fn) -> None:
-    """Run ``fn`` in a forked process, then SIGKILL that process: a kill right after ``fn``.
-
-    Whatever ``fn`` returns (its writer) stays alive until the kill: the writer is never
-    closed, aborted or garbage-collected, as in a killed run."""
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover (child)
-        try:
-            alive = fn()
-            os.kill(os.getpid(), signal.SIGKILL)
-            del alive
-        except BaseException:
-            import traceback
-
-            traceback.print_exc()
-        os._exit(3)
-    _, status = os.waitpid(pid, 0)
-    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL, f"forked writer failed ({status})"
 
 
 def one_line_error(excinfo) -> str:

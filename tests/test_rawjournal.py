@@ -9,12 +9,12 @@ flight was written before): files and recoveries must hold the same rows to the 
 from __future__ import annotations
 
 import os
-import signal
 import time
 
 import h5py
 import numpy as np
 import pytest
+from flightgen import die_after
 
 from flightnav.app.flightfile import BackgroundFlightWriter, FlightWriter, journal, open_flight, recover, schema
 from flightnav.app.loop import FlightLoop
@@ -127,22 +127,6 @@ def test_a_resumed_synthesizer_continues_to_the_bit(flown, at):
         assert i[k].tobytes() == whole_i[k][e:].tobytes(), k
 
 
-def _die_after(fn):
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover (child)
-        try:
-            alive = fn()
-            os.kill(os.getpid(), signal.SIGKILL)
-            del alive
-        except BaseException:
-            import traceback
-
-            traceback.print_exc()
-        os._exit(3)
-    _, status = os.waitpid(pid, 0)
-    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL, f"forked writer failed ({status})"
-
-
 def _check(out, cat, k_raw):
     """The recovered file: every truth row the raw rows appended make, the loop's to the bit."""
     n = _released(k_raw)
@@ -176,7 +160,7 @@ def test_sigkill_of_a_raw_writer_loses_nothing_appended(tmp_path, monkeypatch, f
                 w.flush()
         return w
 
-    _die_after(run)
+    die_after(run)
     segments = journal.journal_segments(part)
     assert segments
     if how == "rotating journal" and upto > 9:  # segments were deleted: the seam is past them
@@ -233,7 +217,7 @@ def test_sigkill_of_the_background_writers_parent_keeps_every_pair(tmp_path, flo
         (tmp_path / "child").write_text(str(w.pid))
         return w
 
-    _die_after(run)
+    die_after(run)
     child = int((tmp_path / "child").read_text())
     deadline = time.monotonic() + 60
     while _alive(child):  # the child exits once it has closed the .part

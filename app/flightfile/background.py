@@ -496,24 +496,17 @@ class BackgroundFlightWriter(WriterContext):
             return
         if any(self._rows.values()):
             return self.abort()
-        try:
-            self._started()
-        except FlightFileError:
-            return  # it never created a file
-        self._closed = True
-        try:
-            self._journal.close()
-            self._conn.send(("discard",))
-            self._await("discarding", timeout=60.0)
-        except Exception:
-            pass
-        finally:
-            self._hang_up(timeout=30.0)
+        self._end(("discard",), "discarding")
 
     def abort(self) -> None:
         """Stop without finishing: the child closes the ``.part`` (for :func:`recover`) and exits."""
         if self._closed:
             return
+        self._end(None, "aborting")
+
+    def _end(self, msg: tuple | None, what: str) -> None:
+        """Send the child its last request (``msg``; None: ``abort`` up to the journal's end)
+        and hang up, whatever happens."""
         try:
             self._started()
         except FlightFileError:
@@ -521,8 +514,8 @@ class BackgroundFlightWriter(WriterContext):
         self._closed = True
         try:
             self._journal.close()
-            self._conn.send(("abort", self._journal.position))
-            self._await("aborting", timeout=60.0)
+            self._conn.send(msg if msg is not None else ("abort", self._journal.position))
+            self._await(what, timeout=60.0)
         except Exception:
             pass
         finally:
