@@ -13,6 +13,13 @@ child does, from the raw rows.
     python bench/run_paper.py --duration 600 --repeat 1
 
 Each pipeline run is a fresh ``flightnav run`` subprocess so its peak RSS is its own.
+
+``--baseline DIR`` also runs ``flightnav run`` of another checkout (DIR holds it as
+``DIR/flightnav``, e.g. ``git worktree add /tmp/base/flightnav REV``), in the same repeats,
+alternating: the before and after of a change from one invocation (its first run, a short
+one, fills that checkout's numba cache), and checks that both wrote the same rows.
+
+    python bench/run_paper.py --duration 3600 --repeat 5 --baseline /tmp/base
 """
 
 from __future__ import annotations
@@ -78,8 +85,10 @@ print("BENCH " + json.dumps({"wall_s": time.perf_counter() - t0, "steps": n}))
 """
 
 
-def _child(code: str, *args: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True)
+def _child(code: str, *args: str, tree: Path | None = None) -> dict:
+    env = None if tree is None else dict(os.environ, PYTHONPATH=str(tree))
+    out = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT if tree is None else tree, capture_output=True,
+                         text=True, env=env)
     for line in out.stdout.splitlines():
         if line.startswith("BENCH "):
             return json.loads(line[6:])
@@ -92,14 +101,20 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    ap.add_argument("--baseline", type=Path, help="a folder holding another checkout as DIR/flightnav: its run beside this one's")
     args = ap.parse_args()
+    if args.baseline is not None and not (args.baseline / "flightnav" / "__init__.py").is_file():
+        raise SystemExit(f"--baseline {args.baseline}: no flightnav checkout at {args.baseline / 'flightnav'}; "
+                         "make one with git worktree add DIR/flightnav REV")
     from flightnav.app.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     duration = args.duration or sc.duration_s
-    runs, bares = [], []
+    runs, bares, base = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.h5"
+        if args.baseline is not None:
+            _child(CHILD, args.scenario, str(Path(tmp) / "warm.h5"), "5", tree=args.baseline)
         for i in range(args.repeat):
             bares.append(_child(BARE, args.scenario, str(duration)))
             lo = _child(LOOP_ONLY, args.scenario, str(duration))
@@ -107,10 +122,22 @@ def main() -> None:
             r["loop_only_wall_s"] = lo["wall_s"]
             r["file_mb"] = out.stat().st_size / 1e6
             runs.append(r)
+            line = ""
+            if args.baseline is not None:
+                b = _child(CHILD, args.scenario, str(Path(tmp) / "baseline.h5"), str(duration), tree=args.baseline)
+                base.append(b)
+                line = f"; baseline {b['wall_s']:.1f} s, ratio {b['wall_s'] / bares[-1]['wall_s']:.2f}"
             print(f"run {i + 1}: pipeline {r['wall_s']:.1f} s, bare JSBSim {bares[-1]['wall_s']:.1f} s, "
                   f"ratio {r['wall_s'] / bares[-1]['wall_s']:.2f} (loop alone, no file: {r['loop_only_wall_s'] / bares[-1]['wall_s']:.2f}), "
                   f"rss main {r['rss_main_mb']:.0f} MB writer {r['rss_writer_mb']:.0f} MB, "
-                  f"file {r['file_mb']:.0f} MB, exit {r['rc']}", flush=True)
+                  f"file {r['file_mb']:.0f} MB, exit {r['rc']}{line}", flush=True)
+        same = None
+        if args.baseline is not None:
+            import h5py
+            import numpy as np
+
+            with h5py.File(out, "r") as a, h5py.File(Path(tmp) / "baseline.h5", "r") as b:
+                same = all(np.array_equal(a[g][k][...], b[g][k][...]) for g in ("truth", "imu", "pilot") for k in a[g])
     med = statistics.median
     res = {
         "scenario": args.scenario,
@@ -123,6 +150,12 @@ def main() -> None:
         "peak_rss_main_mb": max(r["rss_main_mb"] for r in runs),
         "peak_rss_writer_mb": max(r["rss_writer_mb"] for r in runs),
         "file_mb": runs[-1]["file_mb"],
+        **({} if args.baseline is None else {
+            "baseline": str(args.baseline),
+            "baseline_wall_s": med(b["wall_s"] for b in base),
+            "baseline_ratio": med(b["wall_s"] / c["wall_s"] for b, c in zip(base, bares, strict=True)),
+            "pipeline_over_baseline": med(r["wall_s"] / b["wall_s"] for r, b in zip(runs, base, strict=True)),
+            "same_rows_as_baseline": same}),
         "cpu": os.cpu_count(),
         "when": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
