@@ -9,8 +9,7 @@ progress bar, later the navigation and the viewer).
 Per simulation step the loop only steps JSBSim and stores the raw sample row (cached property
 nodes, ~1.3 µs over JSBSim's own ~6 µs); the pilot runs every ``sim_rate / pilot_rate``
 steps; conversion to truth and the IMU synthesis run vectorized once per block (one second of
-flight by default), and only for sinks that want the truth: a headless run's only sink, the
-flight file, takes the block's raw rows, and its writer synthesizes them in its own process.
+flight by default).
 """
 
 from __future__ import annotations
@@ -42,30 +41,18 @@ CONTROL_COLUMNS = ("roll", "pitch", "rudder", "throttle")
 class Block:
     """Data released by the loop for one block.
 
-    truth : dict of arrays at the IMU rate (see ``flightmodel.imu.truth_from_raw``), or None
-        (also when no sink wants it: see :attr:`Sink.wants_truth`).
+    truth : dict of arrays at the IMU rate (see ``flightmodel.imu.truth_from_raw``), or None.
     imu : ``{"time_s", "dtheta_b", "dv_b"}`` ending at the released truth rows, or None.
     pilot : ``{"time_s", "controls"}`` at the simulation rate: the controls applied during
         the step that starts at ``time_s``.
-    raw : ``{"time_s", "raw", "n_next"}``: the block's raw JSBSim rows at the IMU rate and the
-        next step's load factors, the synthesizer's input (``app.flightfile.RAW_COLUMNS``);
-        truth and imu are what :class:`flightmodel.imu.ImuSynthesizer` makes of them. None
-        when the block has none.
     """
 
     truth: dict | None
     imu: dict | None
     pilot: dict | None
-    raw: dict | None = None
 
 
 class Sink(Protocol):
-    """A consumer of the loop's blocks. A sink with ``wants_truth = False`` takes the raw rows
-    (``Block.raw``) and makes what it needs of them elsewhere: when no sink wants the truth,
-    the loop does not convert (``flightnav run``: the file's writer does it in its child)."""
-
-    wants_truth: bool
-
     def on_block(self, block: Block) -> None: ...
 
     def on_event(self, time_s: float, kind: str, detail: str) -> None: ...
@@ -119,8 +106,6 @@ class FlightLoop:
         self.block_steps = block_steps or sim
         self.load_watch = load_watch
         self.synth = ImuSynthesizer(imu_rate_hz)
-        self.convert = any(getattr(s, "wants_truth", True) for s in self.sinks)
-        self._imu_rows = 0  # raw rows released at the IMU rate
         self.step = 0
         self.end: tuple[str, str] | None = None
         self._finished = False
@@ -258,7 +243,7 @@ class FlightLoop:
         rows = self._rows
         n = len(rows) // NCOL
         usable = n if final else n - 1
-        truth = imu = raw_block = None
+        truth = imu = None
         if usable:
             # struct packs the list of floats 2-3x faster than np.array converts it (into a
             # fresh bytearray: a writable array, the compiled kernels' usual signature)
@@ -276,10 +261,7 @@ class FlightLoop:
                 sel = np.arange((-row0) % div, usable, div)
                 t_raw, t_next, t_steps = raw[sel], n_next[sel], row0 + sel
             if t_steps.size:
-                raw_block = {"time_s": t_steps * self.dt, "raw": t_raw, "n_next": t_next}
-                self._imu_rows += t_steps.size
-                if self.convert:
-                    truth, imu = self.synth.feed_raw(t_raw, raw_block["time_s"], t_next)
+                truth, imu = self.synth.feed_raw(t_raw, t_steps * self.dt, t_next)
         pilot = None
         if self._ctl_count:
             runs = self._ctl_runs
@@ -292,10 +274,9 @@ class FlightLoop:
         # keep the rows not yet used (the last one, for its successor's load factors)
         del rows[: usable * NCOL]  # in place: advance() holds a bound extend of this list
         self._row0 = self._row0 + usable
-        if self._imu_rows:
-            # the synthesizer releases truth rows up to the last whole pair's end: row 2m
-            self.released_duration_s = 2 * ((self._imu_rows - 1) // 2) * self.imu_div * self.dt
-        block = Block(truth=truth, imu=imu, pilot=pilot, raw=raw_block)
-        if raw_block is not None or pilot is not None:
+        if truth is not None:
+            self.released_duration_s = float(truth["time_s"][-1])
+        block = Block(truth=truth, imu=imu, pilot=pilot)
+        if truth is not None or pilot is not None:
             for s in self.sinks:
                 s.on_block(block)

@@ -49,21 +49,14 @@ def make_source(scenario, seeds: dict[str, int]):
 
 
 class FlightFileSink:
-    """Loop sink writing the flight file as it flies (flushed every block, about 1 s).
-
-    It writes the loop's raw rows (``Block.raw``): the writer makes the truth and imu rows
-    with the loop's own synthesizer, the background writer in its child process, so a
-    headless run does none of that work beside JSBSim (the file is the same to the bit).
-    """
-
-    wants_truth = False
+    """Loop sink writing the flight file as it flies (flushed every block, about 1 s)."""
 
     def __init__(self, writer):
         self.writer = writer
         self.path: Path | None = None
 
     def on_block(self, block: Block) -> None:
-        self.writer.append(raw=block.raw, pilot=block.pilot)
+        self.writer.append(truth=block.truth, imu=block.imu, pilot=block.pilot)
         self.writer.flush()
 
     def on_event(self, time_s: float, kind: str, detail: str) -> None:

@@ -305,30 +305,6 @@ class ImuSynthesizer:
         self._carry_released = True
         return released, imu
 
-    @classmethod
-    def resumed(cls, imu_rate_hz: float, raw: np.ndarray, time_s: float, n_raw: np.ndarray, v_n_back: np.ndarray | None):
-        """A :meth:`feed_raw` synthesizer as it stands after releasing the truth row of ``raw``
-        (a pair's end, an even row index ``e``; row 0 for the first), for a flight cut there
-        and continued (:func:`app.flightfile.recover`): what it releases next is bit-identical
-        to what the uninterrupted synthesizer released.
-
-        Parameters
-        ----------
-        raw : (15,)
-            The raw row ``e``; ``time_s`` its time; ``n_raw`` (3,) its load factors.
-        v_n_back : (2, 3) or None
-            The truth velocities ``v_n`` of rows ``e - 2`` and ``e`` (None for ``e = 0``): the
-            last pair's mean acceleration, the next pair's mid-interval extrapolation.
-        """
-        s = cls(imu_rate_hz)
-        s._carry = (np.array(raw, dtype=float).reshape(1, -1), np.array([float(time_s)]),
-                    np.array(n_raw, dtype=float).reshape(1, 3))
-        s._carry_released = True
-        if v_n_back is not None:
-            T = 2.0 * s.ts
-            s._a_n = np.array([(v_n_back[1, j] - v_n_back[0, j]) / T for j in range(3)])
-        return s
-
     def feed_raw(self, raw: np.ndarray, time_s: np.ndarray, n_raw: np.ndarray) -> tuple[dict | None, dict | None]:
         """:meth:`feed` of ``truth_from_raw_fast(raw, time_s, n_raw)``, fused and cheaper.
 

@@ -2,7 +2,7 @@
 
 The rows are identical whatever the block partition (only exactly rounded + and *), so a test
 can compare a file with them bit for bit however it was written; and :func:`die_after`, a kill
-right after some writing. Imported by tests/test_flightfile.py and tests/test_rawjournal.py; run as a script it is the process the SIGKILL tests kill::
+right after some writing. Imported by tests/test_flightfile.py; run as a script it is the process the SIGKILL tests kill::
 
     python tests/flightgen.py OUT.h5 plain|background
 

@@ -425,7 +425,7 @@ throttle = [1.0, 1.0]
 
 
 def _journal_truth_rows(part: Path) -> int:
-    """Truth rows the running flight has written to the journal of ``part`` so far, as truth or raw rows (0 before
+    """Truth rows the running flight has written to the journal of ``part`` so far (0 before
     it has any): the record headers of its segments, read as :func:`flightnav.app.flightfile.recover` does."""
     from flightnav.app.flightfile import journal as FF
 
@@ -438,7 +438,7 @@ def _journal_truth_rows(part: Path) -> int:
         pos = 0
         while (h := FF.parse_header(data, pos)) is not None:
             kind, start, n, _, nbytes, _ = h
-            if kind in (FF.ROW_GROUPS.index("truth"), FF.KIND_RAW):  # a flown flight journals raw rows: row i is truth row i
+            if kind == FF.ROW_GROUPS.index("truth"):
                 rows = max(rows, start + n)
             pos += FF.HEADER_BYTES + nbytes
     return rows

@@ -43,14 +43,13 @@ from .measured import BaroRecord, GnssRecord, ImuRecord, MeasuredLog, ReferenceR
 from .reader import Flight, info, open_flight
 from .recording import FlightWriter
 from .recovery import recover
-from .schema import FORMAT, FORMAT_VERSION, MEASURED_SCHEMA, RAW_COLUMNS, SCHEMA, SIMULATED_VERSION, Column, FlightFileError
+from .schema import FORMAT, FORMAT_VERSION, MEASURED_SCHEMA, SCHEMA, SIMULATED_VERSION, Column, FlightFileError
 
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "SIMULATED_VERSION",
     "SCHEMA",
-    "RAW_COLUMNS",
     "MEASURED_SCHEMA",
     "MeasuredLog",
     "ImuRecord",

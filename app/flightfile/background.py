@@ -24,7 +24,7 @@ from ..text import one_line
 from .journal import JournalReader, JournalWriter
 from .lock import WriteLock
 from .recording import WriterContext
-from .schema import RAW_GROUP, SCHEMA, FlightFileError, check_blocks, check_event, check_header, final_attrs, h5err, part_path
+from .schema import SCHEMA, FlightFileError, check_blocks, check_event, check_header, final_attrs, h5err, part_path
 from .store import Store
 
 __all__ = ["BackgroundFlightWriter", "WriterProcess"]
@@ -285,7 +285,7 @@ class BackgroundFlightWriter(WriterContext):
         self.path = pathlib.Path(path)
         self.part_path = part_path(self.path)
         check_header(meta, initial, seeds, imu_attrs, pilot_source)  # ValueError here, not in the child
-        self._rows = {**{g: 0 for g in SCHEMA}, RAW_GROUP: 0}
+        self._rows = {g: 0 for g in SCHEMA}
         self._closed = False
         self._error: str | None = None
         self._journal: JournalWriter | None = None
@@ -341,8 +341,7 @@ class BackgroundFlightWriter(WriterContext):
 
     @property
     def rows(self) -> dict[str, int]:
-        """Rows sent so far per group (``truth``, ``imu``, ``pilot``, ``events``; and ``raw``,
-        whose truth and imu rows the child makes)."""
+        """Rows sent so far per group (``truth``, ``imu``, ``pilot``, ``events``)."""
         return dict(self._rows)
 
     @property
@@ -422,18 +421,13 @@ class BackgroundFlightWriter(WriterContext):
             self._lock.release()
 
     # -- API ----------------------------------------------------------------------------------
-    def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None,
-               raw: dict | None = None) -> None:
-        """Write one block of rows to the journal; see :meth:`FlightWriter.append` (with
-        ``raw``, the child makes the truth and imu rows)."""
+    def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None) -> None:
+        """Write one block of rows to the journal; see :meth:`FlightWriter.append`."""
         self._check_child()
-        blocks = check_blocks(truth, imu, pilot, raw)
+        blocks = check_blocks(truth, imu, pilot)
         if not blocks:
             return
         rows = self._rows
-        if (rows[RAW_GROUP] and ("truth" in blocks or "imu" in blocks)) or (
-                RAW_GROUP in blocks and (rows["truth"] or rows["imu"])):
-            raise ValueError("append: this writer took raw rows and truth rows; give one or the other for a whole flight")
         self._journal.rows(blocks, rows)
         for g, (_, n) in blocks.items():
             rows[g] += n

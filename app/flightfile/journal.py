@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 
-from .schema import RAW_COLUMNS, RAW_GROUP, ROW_GROUPS, SCHEMA, FlightFileError, h5err
+from .schema import ROW_GROUPS, SCHEMA, FlightFileError, h5err
 
 if TYPE_CHECKING:
     from .store import Store
@@ -37,28 +37,23 @@ JOURNAL_GROUP = "_journal"
 SEGMENT_BYTES = 8 << 20
 #: Most rows in one journal record (longer appends are split).
 RECORD_ROWS = 4096
-#: Version of the journal's record layout (in every segment's head record). 2 added the rows
-#: of :data:`~.schema.RAW_GROUP` (kind 3); a version-1 journal reads the same.
-JOURNAL_VERSION = 2
+#: Version of the journal's record layout (in every segment's head record).
+JOURNAL_VERSION = 1
 
 _RH = struct.Struct("<4sB3xQIIQI")  # magic, kind, start, rows, width, payload bytes, payload crc32
 _U32 = struct.Struct("<I")
 HEADER_BYTES = _RH.size + _U32.size        # 40 bytes: the header above and the crc32 of its 36 bytes
 _MAGIC = b"FNJR"
-KIND_HEAD, KIND_EVENT, KIND_END = 8, 9, 10  # kinds 0, 1, 2, 3: rows of JOURNAL_GROUPS[kind]
-#: Groups of rows records: the file's row groups, then the flight loop's raw samples.
-JOURNAL_GROUPS = ROW_GROUPS + (RAW_GROUP,)
-KIND_RAW = JOURNAL_GROUPS.index(RAW_GROUP)
-_COLUMNS = {**{g: SCHEMA[g] for g in ROW_GROUPS}, RAW_GROUP: RAW_COLUMNS}
+KIND_HEAD, KIND_EVENT, KIND_END = 8, 9, 10  # kinds 0, 1, 2: rows of ROW_GROUPS[kind]
 _EVENT = struct.Struct("<dII")      # event payload: time_s, len(kind), len(detail), then the UTF-8 texts
-_GROUP_ID = {g: i for i, g in enumerate(JOURNAL_GROUPS)}
+_GROUP_ID = {g: i for i, g in enumerate(ROW_GROUPS)}
 #: Float64 values per row of each row group (all its datasets' columns).
-_WIDTH = {g: sum(c.width or 1 for c in _COLUMNS[g]) for g in JOURNAL_GROUPS}
+_WIDTH = {g: sum(c.width or 1 for c in SCHEMA[g]) for g in ROW_GROUPS}
 #: Per row group and dataset: (columns before it, width or None) within a record's payload.
 _SPLIT: dict[str, tuple[tuple[int, int | None], ...]] = {}
-for _g in JOURNAL_GROUPS:
+for _g in ROW_GROUPS:
     _p, _cols = 0, []
-    for _c in _COLUMNS[_g]:
+    for _c in SCHEMA[_g]:
         _cols.append((_p, _c.width))
         _p += _c.width or 1
     _SPLIT[_g] = tuple(_cols)
@@ -79,8 +74,8 @@ def parse_header(buf, pos: int) -> tuple[int, int, int, int, int, int] | None:
     magic, kind, start, rows, width, nbytes, crc = _RH.unpack_from(buf, pos)
     if magic != _MAGIC or _U32.unpack_from(buf, pos + _RH.size)[0] != zlib.crc32(memoryview(buf)[pos:pos + _RH.size]):
         return None
-    if kind < len(JOURNAL_GROUPS):
-        if width != _WIDTH[JOURNAL_GROUPS[kind]] or nbytes != 8 * rows * width:
+    if kind < len(ROW_GROUPS):
+        if width != _WIDTH[ROW_GROUPS[kind]] or nbytes != 8 * rows * width:
             return None
     elif kind == KIND_EVENT:
         if nbytes < _EVENT.size:
@@ -384,8 +379,6 @@ class JournalReader:
         if kind < len(ROW_GROUPS):
             group = ROW_GROUPS[kind]
             self.store.add_rows(group, start, _split(group, payload, rows), rows)
-        elif kind == KIND_RAW:
-            self.store.add_raw(start, _split(RAW_GROUP, payload, rows), rows)
         elif kind == KIND_EVENT:
             t, lk, ld = _EVENT.unpack_from(payload)
             text = bytes(payload[_EVENT.size:])
@@ -429,7 +422,7 @@ class JournalScan:
     """
 
     def __init__(self, part: pathlib.Path, run_id: bytes):
-        self.pieces: dict[str, list[tuple[int, int, int, int]]] = {g: [] for g in JOURNAL_GROUPS}
+        self.pieces: dict[str, list[tuple[int, int, int, int]]] = {g: [] for g in ROW_GROUPS}
         self.events: list[tuple[int, float, str, str]] = []
         self.files: list = []
         self.torn = False
@@ -464,8 +457,8 @@ class JournalScan:
             if off == 0:
                 if kind != KIND_HEAD or start != seq or payload != run_id:
                     return False
-            elif kind < len(JOURNAL_GROUPS):
-                g = JOURNAL_GROUPS[kind]
+            elif kind < len(ROW_GROUPS):
+                g = ROW_GROUPS[kind]
                 p = self.pieces[g]
                 if g not in self._broken:
                     if p and start != p[-1][0] + p[-1][1]:
@@ -499,7 +492,7 @@ class JournalScan:
 
     def read(self, group: str, name: str, lo: int, hi: int) -> np.ndarray:
         """Rows ``lo:hi`` (within the journal's rows) of dataset ``name`` of ``group``."""
-        cols = _COLUMNS[group]
+        cols = SCHEMA[group]
         j = [c.name for c in cols].index(name)
         before, width = _SPLIT[group][j]
         w = width or 1

@@ -13,7 +13,7 @@ import pathlib
 
 from .journal import JournalWriter
 from .lock import WriteLock
-from .schema import RAW_GROUP, ROW_GROUPS, FlightFileError, check_blocks, check_event, check_header, final_attrs, part_path
+from .schema import ROW_GROUPS, FlightFileError, check_blocks, check_event, check_header, final_attrs, part_path
 from .store import Store
 
 __all__ = ["FlightWriter"]
@@ -129,8 +129,7 @@ class FlightWriter(WriterContext):
             raise ValueError(f"flight writer for {self.path} is closed")
 
     # -- writing ------------------------------------------------------------------------------
-    def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None,
-               raw: dict | None = None) -> None:
+    def append(self, truth: dict | None = None, imu: dict | None = None, pilot: dict | None = None) -> None:
         """Append one block of rows to any of the ``truth``, ``imu`` and ``pilot`` groups.
 
         The rows survive a SIGKILL of the process as soon as this returns.
@@ -141,14 +140,6 @@ class FlightWriter(WriterContext):
             Arrays keyed by dataset name within the group (every name of :data:`SCHEMA`
             ``[group]``), all with the same number of rows, e.g. ``truth={"time_s": (n,),
             "lat_rad": (n,), ..., "v_n": (n, 3), "q_nb": (n, 4), ...}``.
-        raw : dict of array_like, optional
-            In place of ``truth`` and ``imu`` (a writer takes one or the other for a whole
-            flight): the flight loop's raw JSBSim samples at the IMU rate,
-            ``{"time_s": (n,), "raw": (n, 15), "n_next": (n, 3)}``
-            (:data:`~.schema.RAW_COLUMNS`), from which the writer makes the truth and imu rows
-            with :class:`flightmodel.imu.ImuSynthesizer`, exactly as the loop would. The
-            journal then holds the raw rows (fewer bytes; the background writer's child does
-            the synthesis).
 
         Raises
         ------
@@ -159,22 +150,16 @@ class FlightWriter(WriterContext):
             The file could not be written.
         """
         self._check_open()
-        blocks = check_blocks(truth, imu, pilot, raw)
+        blocks = check_blocks(truth, imu, pilot)
         if not blocks:
             return
         store = self._store
-        if (store.raw_rows and ("truth" in blocks or "imu" in blocks)) or (
-                RAW_GROUP in blocks and (store.count("truth") or store.count("imu")) and not store.raw_rows):
-            raise ValueError("append: this writer took raw rows and truth rows; give one or the other for a whole flight")
-        starts = {g: store.raw_rows if g == RAW_GROUP else store.count(g) for g in blocks}
+        starts = {g: store.count(g) for g in blocks}
         closed = self._journal.rows(blocks, starts)
         if closed is not None:
             store.segment_closed(closed)
         for group, (arrays, n) in blocks.items():
-            if group == RAW_GROUP:
-                store.add_raw(starts[group], arrays, n)
-            else:
-                store.add_rows(group, starts[group], arrays, n)
+            store.add_rows(group, starts[group], arrays, n)
         if store.dirty and store.reclaimable():
             store.flush()  # keeps the journal short even if the caller never flushes
 
@@ -240,7 +225,7 @@ class FlightWriter(WriterContext):
         if self._closed:
             return
         store = self._store
-        if store.raw_rows or store.events or any(store.count(g) for g in ROW_GROUPS):
+        if store.events or any(store.count(g) for g in ROW_GROUPS):
             return self.abort()
         self._closed = True
         self._journal.close()

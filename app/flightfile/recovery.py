@@ -17,7 +17,7 @@ import numpy as np
 from .journal import JOURNAL_GROUP, JournalScan
 from .lock import check_not_written, fsync
 from .reader import attr_value, check_format, open_h5
-from .schema import FINAL_KEYS, LIBVER, RAW_GROUP, ROW_GROUPS, SCHEMA, FlightFileError, create_datasets, h5err
+from .schema import FINAL_KEYS, LIBVER, ROW_GROUPS, SCHEMA, FlightFileError, create_datasets, h5err
 
 __all__ = ["recover"]
 
@@ -73,75 +73,6 @@ class _GroupSource:
                 return lo + i
             k = lo
         return 0
-
-
-class _SynthesizedSource:
-    """Truth or imu rows of a ``.part`` whose journal holds raw rows (a flight flown by
-    ``flightnav run``/``fly``, whose writer made the truth and imu rows from them): the
-    datasets' rows up to a seam, then what :class:`flightmodel.imu.ImuSynthesizer`, resumed
-    at the seam, makes of the journal's raw rows after it (bit-identical to what the writer
-    would have written). Same interface as :class:`_GroupSource`.
-    """
-
-    def __init__(self, part: _GroupSource, keep: int, tail: dict | None):
-        self.part, self.keep, self.tail = part, keep, tail
-        self.rows = keep + (0 if tail is None else tail["time_s"].shape[0])
-
-    def read(self, name: str, lo: int, hi: int) -> np.ndarray:
-        parts = []
-        if lo < self.keep:
-            parts.append(self.part.ds[name][lo:min(hi, self.keep)])
-        if hi > self.keep:
-            parts.append(self.tail[name][max(lo, self.keep) - self.keep:hi - self.keep])
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-    rows_upto_time = _GroupSource.rows_upto_time
-
-
-def _synthesized(src: h5py.File, groups: dict, journal: JournalScan) -> tuple[_SynthesizedSource, _SynthesizedSource] | None:
-    """Truth and imu sources of a ``.part`` whose journal has raw rows (None: it has none).
-
-    The seam is the last truth row ``e`` (a pair's end: an even index) that the datasets hold
-    with every increment before it; the journal has the raw rows from ``e`` on (its writer
-    deletes a segment only once the datasets hold two rows past its last raw row). The
-    synthesizer resumes from raw row ``e`` and the velocities of truth rows ``e - 2`` and
-    ``e``, and is fed the journal's raw rows after ``e``. If the journal does not reach back
-    to ``e``, the datasets' rows alone are kept.
-    """
-    if journal.base(RAW_GROUP) is None:
-        return None
-    from flightnav.flightmodel.imu import ImuSynthesizer
-
-    truth, imu = groups["truth"], groups["imu"]
-    d = min(truth.main, imu.main + 1)
-    keep = d if d % 2 else d - 1  # truth rows kept: 0, or up to an even row index e = keep - 1
-    keep = max(keep, 0)
-    base, end = journal.base(RAW_GROUP), journal.end(RAW_GROUP)
-    e = keep - 1
-    rate = float(attr_value(src.attrs["imu_rate_hz"]))
-    tail_t = tail_i = None
-    if (keep == 0 and base == 0) or (keep > 0 and base <= e < end):
-        lo = 0 if keep == 0 else e + 1
-        if keep == 0:
-            synth = ImuSynthesizer(rate)
-        else:
-            row = {k: journal.read(RAW_GROUP, k, e, e + 1) for k in ("time_s", "raw", "n_next")}
-            v_back = truth.ds["v_n"][e - 2:e + 1:2] if e >= 2 else None
-            synth = ImuSynthesizer.resumed(rate, row["raw"][0], row["time_s"][0], row["n_next"][0], v_back)
-        pieces_t, pieces_i = [], []
-        for a in range(lo, end, COPY_ROWS):
-            b = min(end, a + COPY_ROWS)
-            r = {k: journal.read(RAW_GROUP, k, a, b) for k in ("time_s", "raw", "n_next")}
-            t, i = synth.feed_raw(r["raw"], r["time_s"], r["n_next"])
-            if t is not None:
-                pieces_t.append(t)
-            if i is not None:
-                pieces_i.append(i)
-        if pieces_t:
-            tail_t = {k: np.concatenate([p[k] for p in pieces_t]) for k in pieces_t[0]}
-        if pieces_i:
-            tail_i = {k: np.concatenate([p[k] for p in pieces_i]) for k in pieces_i[0]}
-    return _SynthesizedSource(truth, keep, tail_t), _SynthesizedSource(imu, max(keep - 1, 0), tail_i)
 
 
 def _events_of(src: h5py.File, journal: JournalScan | None) -> tuple[np.ndarray, list[str], list[str]]:
@@ -250,9 +181,6 @@ def recover(part_path, out_path=None) -> pathlib.Path:
                     run_id = b""
                 journal = JournalScan(src_path, run_id)
             groups = {g: _GroupSource(src, g, journal) for g in ROW_GROUPS}
-            made = None if journal is None else _synthesized(src, groups, journal)
-            if made is not None:
-                groups["truth"], groups["imu"] = made
             # A kill can land between the truth and imu records of one append: keep only truth
             # rows that have their increments, so the recovered file keeps M = N - 1.
             n = min(groups["truth"].rows, groups["imu"].rows + 1)

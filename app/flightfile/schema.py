@@ -297,22 +297,10 @@ def check_header(meta, initial, seeds, imu_attrs, pilot_source) -> dict:
     return {"/": root, "initial": init, "seeds": seed_attrs, "imu": imu, "pilot": pilot}
 
 
-#: The journal-only group of a flown flight (not a dataset of the file): the flight loop's raw
-#: JSBSim samples at the IMU rate, from which the writer makes the truth and imu rows with
-#: :class:`flightmodel.imu.ImuSynthesizer` (``FlightWriter.append(raw=...)``). Row ``i`` is
-#: truth row ``i``.
-RAW_GROUP = "raw"
-RAW_COLUMNS: tuple[Column, ...] = (
-    Column("time_s", None, "s", "", "", "simulation time of the sample"),
-    Column("raw", 15, "", "", "", "JSBSim's sampled properties (flightmodel.aircraft.SAMPLE_PROPERTIES)"),
-    Column("n_next", 3, "1", "", "Nx,Ny,Nz", "load factors of the next simulation step"),
-)
-
 _F8 = np.dtype(np.float64)
 #: Per group: (name, width or None) of every dataset, in schema order.
-_LAYOUT: dict[str, tuple[tuple[str, int | None], ...]] = {
-    g: tuple((c.name, c.width) for c in cols) for g, cols in {**SCHEMA, RAW_GROUP: RAW_COLUMNS}.items()}
-_KEYS: dict[str, frozenset] = {g: frozenset(c.name for c in cols) for g, cols in {**SCHEMA, RAW_GROUP: RAW_COLUMNS}.items()}
+_LAYOUT: dict[str, tuple[tuple[str, int | None], ...]] = {g: tuple((c.name, c.width) for c in cols) for g, cols in SCHEMA.items()}
+_KEYS: dict[str, frozenset] = {g: frozenset(c.name for c in cols) for g, cols in SCHEMA.items()}
 
 
 def _check_block(group: str, block: Mapping | None) -> tuple[list[np.ndarray], int] | None:
@@ -339,7 +327,7 @@ def _check_block(group: str, block: Mapping | None) -> tuple[list[np.ndarray], i
     if block is None:
         return None
     if (type(block) is not dict and not isinstance(block, _abc.Mapping)) or block.keys() != _KEYS[group]:
-        _exact_keys(block, [name for name, _ in _LAYOUT[group]], f"{group} block")
+        _exact_keys(block, [c.name for c in SCHEMA[group]], f"{group} block")
     arrays: list[np.ndarray] = []
     rows = -1
     for name, width in _LAYOUT[group]:
@@ -361,12 +349,10 @@ def _check_block(group: str, block: Mapping | None) -> tuple[list[np.ndarray], i
     return arrays, max(rows, 0)
 
 
-def check_blocks(truth, imu, pilot, raw=None) -> dict[str, tuple[list[np.ndarray], int]]:
+def check_blocks(truth, imu, pilot) -> dict[str, tuple[list[np.ndarray], int]]:
     """Validate the blocks of one ``append`` (all of them before anything is written); drop empty ones."""
     out = {}
-    if raw is not None and (truth is not None or imu is not None):
-        raise ValueError("append: give raw rows or truth and imu rows, not both")
-    for group, block in (("truth", truth), ("imu", imu), ("pilot", pilot), (RAW_GROUP, raw)):
+    for group, block in (("truth", truth), ("imu", imu), ("pilot", pilot)):
         checked = _check_block(group, block)
         if checked is not None and checked[1]:
             out[group] = checked

@@ -125,9 +125,6 @@ class Store:
         self.segments: collections.deque = collections.deque()  # closed: (seq, rows, events)
         self.last_truth_time: float | None = None
         self.failed = False                             # then the journal is never deleted
-        self.raw_rows = 0                               # raw rows taken (add_raw)
-        self._synth = None                              # their ImuSynthesizer, made at the first
-        self._imu_rate_hz = float(header["/"]["imu_rate_hz"])
 
     def count(self, group: str) -> int:
         """Rows of ``group`` received so far."""
@@ -163,29 +160,6 @@ class Store:
         self.nbuf[group] = k
         if group == "truth" and n:
             self.last_truth_time = float(arrays[0][n - 1])
-
-    def add_raw(self, start: int, arrays: list[np.ndarray], n: int) -> None:
-        """Take raw rows ``start .. start + n - 1`` (:data:`~.schema.RAW_GROUP`, arrays in its
-        order: ``time_s``, ``raw``, ``n_next``): the truth and imu rows they complete, made by
-        :class:`flightmodel.imu.ImuSynthesizer` as the flight loop would make them, go to
-        :meth:`add_rows`. Raw row ``i`` is truth row ``i``; the synthesizer keeps the last one
-        or two until the next call completes their pair."""
-        if start != self.raw_rows:
-            raise FlightFileError(f"{self.part_path}: the journal's raw rows jump from {self.raw_rows} "
-                                  f"to {start}; run `flightnav recover {self.part_path}`")
-        if self._synth is None:
-            if self.count("truth") or self.count("imu"):
-                raise FlightFileError(f"{self.part_path}: raw rows after truth rows; a writer takes one or the other")
-            from flightnav.flightmodel.imu import ImuSynthesizer
-
-            self._synth = ImuSynthesizer(self._imu_rate_hz)
-        t, raw, n_next = (np.array(a) for a in arrays)  # copies: the synthesizer keeps views of them
-        truth, imu = self._synth.feed_raw(raw, t, n_next)
-        self.raw_rows = start + n
-        if truth is not None:
-            self.add_rows("truth", self.count("truth"), [truth[c.name] for c in SCHEMA["truth"]], truth["time_s"].shape[0])
-        if imu is not None:
-            self.add_rows("imu", self.count("imu"), [imu[c.name] for c in SCHEMA["imu"]], imu["time_s"].shape[0])
 
     def _write_chunk(self, group: str, rows: int) -> None:
         """Write the first ``rows`` rows of the chunk buffer of ``group`` to its datasets.
@@ -227,14 +201,7 @@ class Store:
 
     def segment_closed(self, seq: int) -> None:
         """Journal segment ``seq`` is complete: every record in it has been taken."""
-        rows = {g: self.count(g) for g in ROW_GROUPS}
-        if self.raw_rows:
-            # its raw rows end at raw_rows; recover restarts the synthesizer at a truth row the
-            # datasets hold whole with its increments (an even index), from the raw row there:
-            # the segment goes once the datasets hold two rows past its last
-            rows["truth"] = max(rows["truth"], self.raw_rows + 2)
-            rows["imu"] = max(rows["imu"], self.raw_rows + 1)
-        self.segments.append((seq, rows, self.events))
+        self.segments.append((seq, {g: self.count(g) for g in ROW_GROUPS}, self.events))
 
     def reclaimable(self) -> bool:
         """Would a flush now let the oldest closed segment go?"""
