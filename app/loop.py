@@ -27,6 +27,7 @@ from flightnav.flightmodel.imu import ImuSynthesizer
 #: Columns of a raw sample row (``flightmodel.aircraft.SAMPLE_PROPERTIES``).
 NCOL = len(SAMPLE_PROPERTIES)
 
+
 @functools.lru_cache(maxsize=8)
 def _packer(count: int) -> struct.Struct:
     """Native float64 packing of ``count`` values (a block's raw rows, flattened)."""

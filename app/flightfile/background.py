@@ -60,8 +60,8 @@ def _child_entry(fd: int) -> None:
     except (EOFError, OSError):
         return
     _child_main(conn, *args)
-    # Everything is closed and the lock let go: end now. The interpreter's own teardown (numba,
-    # h5py, numpy) would keep the caller waiting in close() for about 0.3 s more.
+    # Everything is closed and the lock let go: end now. The interpreter's own teardown (h5py,
+    # numpy) would keep the caller waiting in close() for about 0.05 s more.
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
