@@ -89,15 +89,22 @@ def die_after(fn) -> None:
 def write_until_killed(path: str, mode: str) -> None:
     cls = BackgroundFlightWriter if mode == "background" else FlightWriter
     w = cls(path, META, INITIAL, SEEDS, IMU_ATTRS, "autopilot")
-    print("pid", getattr(w, "pid", 0), flush=True)
+    say(f"pid {getattr(w, 'pid', 0)}")
     i = 0
     while True:
         w.append(**block(i))
         w.flush()
         i += 1
-        print("flushed", 200 * i, flush=True)
+        say(f"flushed {200 * i}")
         if i == 30:
-            print("ready", flush=True)
+            say("ready")
+
+
+def say(text: str) -> None:
+    """One line to stdout in one write (a kill never cuts it: ``print`` with PYTHONUNBUFFERED
+    writes its words one by one)."""
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()
 
 
 if __name__ == "__main__":

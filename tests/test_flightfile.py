@@ -468,9 +468,7 @@ def test_sigkill_of_background_writer_parent_loses_nothing_sent(tmp_path):
         assert child > 0
         os.kill(proc.pid, signal.SIGKILL)    # the parent only: the child must drain and close the .part
         proc.wait()
-        for line in proc.stdout:             # lines printed before the kill
-            if line.startswith("flushed"):
-                sent = int(line.split()[1])
+        sent = _said_flushed(proc.stdout, sent)  # lines printed before the kill
         deadline = time.monotonic() + 30
         while _alive(child):
             assert time.monotonic() < deadline, "writer child did not exit after its parent died"
@@ -486,7 +484,9 @@ def test_sigkill_of_background_writer_parent_loses_nothing_sent(tmp_path):
     with h5py.File(part, "r") as f:          # closed cleanly: a plain reader opens it
         assert "complete" not in f.attrs
     n = _check_recovered(part, sent)
-    assert n == sent                           # everything sent was written, nothing more
+    # everything sent was written, nothing more (a kill between an append and its line leaves
+    # that one block more than the script said)
+    assert n in (sent, sent + 200), (n, sent)
 
 
 def test_background_child_survives_a_sigterm_to_its_process_group(tmp_path):
@@ -499,9 +499,7 @@ def test_background_child_survives_a_sigterm_to_its_process_group(tmp_path):
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait()
         assert proc.returncode == -signal.SIGTERM
-        for line in proc.stdout:             # lines printed before the signal
-            if line.startswith("flushed"):
-                sent = int(line.split()[1])
+        sent = _said_flushed(proc.stdout, sent)  # lines printed before the signal
         deadline = time.monotonic() + 30
         while _alive(child):
             assert time.monotonic() < deadline, "writer child did not exit after its parent died"
@@ -517,7 +515,16 @@ def test_background_child_survives_a_sigterm_to_its_process_group(tmp_path):
     with h5py.File(part, "r") as f:          # closed cleanly by the child: a plain reader opens it
         assert "complete" not in f.attrs
     assert not journal_files(part) and not (tmp_path / "f.h5.lock").exists()
-    assert _check_recovered(part, sent) == sent
+    assert _check_recovered(part, sent) in (sent, sent + 200)  # (a signal between an append and its line)
+
+
+def _said_flushed(stdout, sent: int) -> int:
+    """The rows the writer script last said it had appended (its last whole ``flushed N`` line)."""
+    for line in stdout:
+        parts = line.split()
+        if len(parts) == 2 and parts[0] == "flushed" and line.endswith("\n"):
+            sent = int(parts[1])
+    return sent
 
 
 def _alive(pid: int) -> bool:
