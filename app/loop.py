@@ -6,10 +6,13 @@ possible in a headless run, paced by the wall clock in a live one); input source
 through :class:`flightmodel.input_sources.InputSource`; outputs go to *sinks* (the flight file, the
 progress bar, later the navigation and the viewer).
 
-Per simulation step the loop only steps JSBSim and stores the raw sample row (cached property
-nodes, ~1.3 µs over JSBSim's own ~6 µs); the pilot runs every ``sim_rate / pilot_rate``
-steps; conversion to truth and the IMU synthesis run vectorized once per block (one second of
-flight by default).
+Per simulation step the loop only steps JSBSim and stores the raw sample row; the pilot runs
+every ``sim_rate / pilot_rate`` steps; conversion to truth and the IMU synthesis run
+vectorized once per block (one second of flight by default). Where jsbsim's build allows it
+(:mod:`flightmodel.native_step`), the steps and reads run compiled, into an array, and a
+virtual pilot's headless flight runs its ticks compiled too (:mod:`flightmodel.native_flight`,
+:meth:`FlightLoop._advance_fused`); elsewhere they run through the Python binding (cached
+property nodes, ~0.6 µs a step over JSBSim's own ~6 µs), into a list. Both give the same rows.
 """
 
 from __future__ import annotations
@@ -21,8 +24,11 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from flightnav.flightmodel.aircraft import NX, SAMPLE_PROPERTIES, Aircraft, AircraftState, Controls
+from flightnav.flightmodel.aircraft import NX, SAMPLE_PROPERTIES, Aircraft, AircraftError, AircraftState, Controls
 from flightnav.flightmodel.imu import ImuSynthesizer
+from flightnav.flightmodel.native_flight import DONE, TICK, fused_flight
+
+_new_tuple = tuple.__new__
 
 #: Columns of a raw sample row (``flightmodel.aircraft.SAMPLE_PROPERTIES``).
 NCOL = len(SAMPLE_PROPERTIES)
@@ -32,6 +38,75 @@ NCOL = len(SAMPLE_PROPERTIES)
 def _packer(count: int) -> struct.Struct:
     """Native float64 packing of ``count`` values (a block's raw rows, flattened)."""
     return struct.Struct(f"={count}d")
+
+
+class _ListRows:
+    """Raw rows of the Python path (:meth:`Aircraft.run_steps`): a flat list of floats
+    (extending it and packing it at the block end is ~100 ns/step cheaper than a list of
+    tuples, and 2-3x cheaper than ``np.array`` of it)."""
+
+    def __init__(self, aircraft: Aircraft, first: tuple):
+        self._run = aircraft.run_steps
+        self._rows: list[float] = list(first)
+        self._extend = self._rows.extend
+
+    def run(self, n: int):
+        """Step ``n`` times; return the last row."""
+        return self._run(n, self._extend)
+
+    def __len__(self) -> int:
+        return len(self._rows) // NCOL
+
+    def array(self) -> np.ndarray:
+        """The rows held, as a fresh writable (n, NCOL) array."""
+        rows = self._rows
+        buf = bytearray(8 * len(rows))
+        _packer(len(rows)).pack_into(buf, 0, *rows)
+        return np.frombuffer(buf, dtype=float).reshape(-1, NCOL)
+
+    def drop(self, n: int) -> None:
+        """Forget the first ``n`` rows."""
+        del self._rows[: n * NCOL]  # in place: self._extend is bound to this list
+
+
+class _ArrayRows:
+    """Raw rows of the compiled path (:meth:`Aircraft.run_steps_into`), in a float64 array."""
+
+    def __init__(self, aircraft: Aircraft, first: tuple, capacity: int):
+        self._run = aircraft.run_steps_into
+        self._buf = np.empty((max(2, capacity), NCOL))
+        self._buf[0] = first
+        self._n = 1
+
+    def run(self, n: int):
+        k = self._n
+        if k + n > self._buf.shape[0]:
+            self._buf = np.concatenate([self._buf[:k], np.empty((k + n, NCOL))])
+        self._run(self._buf, k, n)
+        self._n = k + n
+        return self._buf[k + n - 1].tolist()
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def buf(self) -> np.ndarray:
+        """The array the compiled loop writes rows ``len(self)`` on into (then :meth:`advanced`)."""
+        return self._buf
+
+    def advanced(self, n: int) -> None:
+        self._n += n
+
+    def last(self) -> list:
+        return self._buf[self._n - 1].tolist()
+
+    def array(self) -> np.ndarray:
+        return self._buf[: self._n].copy()  # a copy: the synthesizer keeps views of its rows
+
+    def drop(self, n: int) -> None:
+        k = self._n - n
+        self._buf[:k] = self._buf[n : self._n]
+        self._n = k
 
 
 #: Names of the pilot control columns, in the order stored.
@@ -111,9 +186,11 @@ class FlightLoop:
         self.end: tuple[str, str] | None = None
         self._finished = False
         first = aircraft.sample()
-        # raw rows of steps self._row0 ..., flattened (a list of floats: extending it and
-        # converting it at the block end is ~100 ns/step cheaper than a list of tuples)
-        self._rows: list[float] = list(first)
+        # raw rows of steps self._row0 ...: the compiled stepper's array, or the Python path's list
+        if getattr(aircraft, "native", None) is not None:
+            self._rows = _ArrayRows(aircraft, first, self.block_steps + 1)
+        else:
+            self._rows = _ListRows(aircraft, first)
         self._row0 = 0
         self._ctl_runs: list[tuple[int, tuple]] = []  # run-length controls: (steps, controls)
         self._ctl_count = 0
@@ -122,6 +199,15 @@ class FlightLoop:
         self.controls = aircraft.trim_controls
         source.reset(aircraft.trim_controls, self._state)
         self._ctl = self._apply(self.controls)
+        # a virtual pilot's headless flight runs its ticks compiled too (flightmodel.native_flight)
+        self._fused = None
+        if isinstance(self._rows, _ArrayRows):
+            self._fused = fused_flight(aircraft, source, self.block_steps, load_watch)
+            if self._fused is not None:
+                self._fused.prev[:] = self.controls
+                self._fused.cur[:] = self._ctl
+        self._tick_done = False  # the compiled loop's next call starts after the tick at this step
+        self._fused_checked = False
 
     # -- public ---------------------------------------------------------------------------
     @property
@@ -149,44 +235,24 @@ class FlightLoop:
 
     def advance(self, n_steps: int) -> int:
         """Run up to ``n_steps`` simulation steps; return how many ran (fewer if it ended)."""
-        ac = self.aircraft
-        rows_append = self._rows.extend
+        if self._fused is not None:
+            return self._advance_fused(n_steps)
+        run_rows = self._rows.run
         pilot_div = self.pilot_div
         total = self.total_steps
         done = 0
         while done < n_steps and self.end is None:
             k = self.step
             if total is not None and k >= total:
-                flown = f"{total * self.dt:g} s"
-                self.end = ("duration", f"flew the scenario's {flown}" if self.duration_from == "scenario"
-                            else f"flew {flown} ({self.duration_from})")
+                self._end_of_duration()
                 break
-            if k % pilot_div == 0:
-                st = ac.state(self._last_row)
-                watch = self.load_watch
-                if watch is None:
-                    why = ac.end_reason(st, self._state)
-                else:
-                    why = ac.end_reason(st, self._state, check_load=False)
-                    if why is None:
-                        events, why = watch.check(st)
-                        for t, kind, detail in events:
-                            for sink in self.sinks:
-                                sink.on_event(t, kind, detail)
-                self._state = st
-                if why is not None:
-                    self.end = why
-                    break
-                c = self.source.controls(st)
-                if c != self.controls:
-                    self.controls = c
-                    self._ctl = self._apply(c)
-                self._emit_events()
+            if k % pilot_div == 0 and not self._pilot_tick():
+                break
             # run to the next pilot tick, block end, flight end or the caller's limit
             n = min(pilot_div - k % pilot_div, n_steps - done, self.block_steps - self._ctl_count)
             if total is not None:
                 n = min(n, total - k)
-            self._last_row = ac.run_steps(n, rows_append)
+            self._last_row = run_rows(n)
             self._ctl_runs.append((n, self._ctl))
             self._ctl_count += n
             self.step = k + n
@@ -194,6 +260,104 @@ class FlightLoop:
             if self._ctl_count >= self.block_steps:
                 self._flush(final=False)
         return done
+
+    def _end_of_duration(self) -> None:
+        flown = f"{self.total_steps * self.dt:g} s"
+        self.end = ("duration", f"flew the scenario's {flown}" if self.duration_from == "scenario"
+                    else f"flew {flown} ({self.duration_from})")
+
+    def _pilot_tick(self) -> bool:
+        """The pilot tick at the current step, in Python: the end checks, then the source's
+        controls. False if the flight ended."""
+        ac = self.aircraft
+        st = ac.state(self._last_row)
+        watch = self.load_watch
+        if watch is None:
+            why = ac.end_reason(st, self._state)
+        else:
+            why = ac.end_reason(st, self._state, check_load=False)
+            if why is None:
+                events, why = watch.check(st)
+                for t, kind, detail in events:
+                    for sink in self.sinks:
+                        sink.on_event(t, kind, detail)
+        self._state = st
+        if why is not None:
+            self.end = why
+            return False
+        c = self.source.controls(st)
+        if c != self.controls:
+            self.controls = c
+            self._ctl = self._apply(c)
+        self._emit_events()
+        return True
+
+    def _advance_fused(self, n_steps: int) -> int:
+        """:meth:`advance` of a compiled flight: whole blocks in one call, back in Python only
+        for the ticks it hands over (:mod:`flightmodel.native_flight`); the same rows."""
+        f, rows, ac = self._fused, self._rows, self.aircraft
+        total = self.total_steps
+        done = 0
+        while done < n_steps and self.end is None:
+            k = self.step
+            if total is not None and k >= total:
+                self._end_of_duration()
+                break
+            n = min(n_steps - done, self.block_steps - self._ctl_count)
+            if total is not None:
+                n = min(n, total - k)
+            t0 = None if self._fused_checked else ac.fdm.get_sim_time()
+            code, ran, status = f.run(rows.buf, len(rows), self._ctl_count, n, k, self.pilot_div, self._tick_done)
+            if ran:
+                rows.advanced(ran)
+                ac.steps += ran
+                self._ctl_count += ran
+                self.step = k + ran
+                done += ran
+                self._tick_done = False
+                if t0 is not None:
+                    self._check_fused(t0, ran)
+            last = f.last_tick()
+            if last is not None:
+                self._state = ac.state_at(*last)
+            if code != DONE:
+                self._last_row = rows.last()
+                self.controls = _new_tuple(Controls, f.prev.tolist())
+                self._ctl = tuple(f.cur.tolist())
+                if code == TICK:
+                    ended = not self._pilot_tick()
+                else:  # LAW: the law ran and asked for Python, or gave controls out of range
+                    st = ac.state(self._last_row)
+                    self._state = st
+                    c = self.source.finish_tick(status, f.law_controls(), st)
+                    if c != self.controls:
+                        self.controls = c
+                        self._ctl = self._apply(c)
+                    self._emit_events()
+                    ended = False
+                if ended:
+                    break
+                f.prev[:] = self.controls
+                f.cur[:] = self._ctl
+                self._tick_done = True
+            if self._ctl_count >= self.block_steps:
+                self._flush(final=False)
+        self._last_row = rows.last()
+        self.controls = _new_tuple(Controls, f.prev.tolist())
+        self._ctl = tuple(f.cur.tolist())
+        return done
+
+    def _check_fused(self, t0: float, ran: int) -> None:
+        """The first compiled call's rows, clock and control writes against the binding's reads."""
+        self._fused_checked = True
+        ac, f = self.aircraft, self._fused
+        roll, pitch, rudder, throttle = f.cur.tolist()
+        written = [n.get_double_value() for n in ac.control_nodes()]
+        if (tuple(self._rows.last()) != ac.sample() or abs(ac.fdm.get_sim_time() - t0 - ran * self.dt) > 1e-9
+                or written != [roll, -pitch, -rudder] + [throttle] * (len(written) - 3)):
+            from flightnav.flightmodel.native_step import ENV
+
+            raise AircraftError(f"JSBSim's compiled flight loop disagrees with its Python binding; fly with {ENV}=0")
 
     def finish(self) -> tuple[str, str]:
         """Release what is buffered, tell the sinks the flight ended; returns (reason, detail)."""
@@ -242,15 +406,11 @@ class FlightLoop:
         (at the end of the flight it uses its own).
         """
         rows = self._rows
-        n = len(rows) // NCOL
+        n = len(rows)
         usable = n if final else n - 1
         truth = imu = None
         if usable:
-            # struct packs the list of floats 2-3x faster than np.array converts it (into a
-            # fresh bytearray: a writable array, the compiled kernels' usual signature)
-            buf = bytearray(8 * n * NCOL)
-            _packer(n * NCOL).pack_into(buf, 0, *rows)
-            raw = np.frombuffer(buf, dtype=float).reshape(n, NCOL)
+            raw = rows.array()
             # load factors of each row: the next row's (the last row of a flight: its own)
             n_next = raw[1:, NX : NX + 3]
             if final:
@@ -265,15 +425,18 @@ class FlightLoop:
                 truth, imu = self.synth.feed_raw(t_raw, t_steps * self.dt, t_next)
         pilot = None
         if self._ctl_count:
-            runs = self._ctl_runs
-            counts = np.fromiter([r[0] for r in runs], dtype=np.int64, count=len(runs))
-            c = np.repeat(np.array([r[1] for r in runs], dtype=float), counts, axis=0)
+            if self._fused is not None:
+                c = self._fused.ctls[: self._ctl_count].copy()
+            else:
+                runs = self._ctl_runs
+                counts = np.fromiter([r[0] for r in runs], dtype=np.int64, count=len(runs))
+                c = np.repeat(np.array([r[1] for r in runs], dtype=float), counts, axis=0)
             first_step = self.step - self._ctl_count
             pilot = {"time_s": np.arange(first_step, self.step) * self.dt, "controls": c}
         self._ctl_runs = []
         self._ctl_count = 0
         # keep the rows not yet used (the last one, for its successor's load factors)
-        del rows[: usable * NCOL]  # in place: advance() holds a bound extend of this list
+        rows.drop(usable)
         self._row0 = self._row0 + usable
         if truth is not None:
             self.released_duration_s = float(truth["time_s"][-1])

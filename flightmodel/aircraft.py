@@ -383,7 +383,14 @@ class Aircraft:
         if missing:
             raise AircraftError(f"aircraft {name!r} lacks {', '.join(missing)}; choose another aircraft")
         self._mixture_props = [p for p in self._mixture_props if pm.hasNode(p)]
-        self._getters = tuple(pm.get_node(p).get_double_value for p in SAMPLE_PROPERTIES)
+        sample_nodes = [pm.get_node(p) for p in SAMPLE_PROPERTIES]
+        self._getters = tuple(n.get_double_value for n in sample_nodes)
+        from .native_step import native_stepper
+
+        #: The compiled step loop (:mod:`flightmodel.native_step`), or None: then
+        #: :meth:`run_steps_into` is not available and :meth:`run_steps` flies.
+        self.native = native_stepper(fdm, sample_nodes, _jsbsim())
+        self._native_checked = False
         self._state_getters = tuple(pm.get_node(p).get_double_value for p in STATE_PROPERTIES)
         n_gear = fdm.get_ground_reactions().get_num_gear_units()
         self._wow = [pm.get_node(f"gear/unit[{i}]/WOW").get_double_value for i in range(n_gear)
@@ -518,6 +525,45 @@ class Aircraft:
             append(row)
         self.steps += n
         return row
+
+    def run_steps_into(self, out, i0: int, n: int) -> None:
+        """:meth:`run_steps` through the compiled loop of :attr:`native`: the raw rows of
+        ``n`` steps into ``out[i0 : i0 + n]`` (a C-contiguous float64 array of
+        :data:`SAMPLE_PROPERTIES` rows). The first call checks its last row against the
+        binding's reads, and the steps against JSBSim's clock."""
+        if self._native_checked:
+            self.native.run_into(out, i0, n)
+            self.steps += n
+            return
+        t0 = self.fdm.get_sim_time()
+        self.native.run_into(out, i0, n)
+        self.steps += n
+        if n:
+            self._native_checked = True
+            if tuple(out[i0 + n - 1].tolist()) != self.sample() or abs(self.fdm.get_sim_time() - t0 - n * self.dt) > 1e-9:
+                from .native_step import ENV
+
+                raise AircraftError(f"JSBSim's compiled stepping disagrees with its Python binding; fly with {ENV}=0")
+
+    def air_data_nodes(self) -> list:
+        """The property nodes of :data:`STATE_PROPERTIES`, in order (what :meth:`state` reads)."""
+        return [self._pm.get_node(p) for p in STATE_PROPERTIES]
+
+    def control_nodes(self) -> list:
+        """The property nodes :meth:`set_controls` writes, in its order: aileron, elevator,
+        rudder, then each engine's throttle."""
+        return [self._node[p] for p in ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
+                                        *self._throttle_props)]
+
+    def state_at(self, t_s: float, row, air: list) -> AircraftState:
+        """:meth:`state` of an earlier tick: its time, raw row and air data (``vt`` ft/s,
+        ``vc`` kt, ``alpha``, ``beta`` rad, ``h_agl`` ft), the same arithmetic."""
+        vt, vc, alpha, beta, agl = air
+        return _new_tuple(AircraftState, (
+            t_s, row[LAT], row[LON], row[ALT_FT] * FT, (row[VE_FPS] * FT, row[VN_FPS] * FT, -row[VD_FPS] * FT),
+            row[PHI], row[THETA], row[PSI] % _TWO_PI, row[P], row[Q], row[R], row[NZ],
+            vt * FT, vc * KT, alpha, beta, agl * FT,
+        ))
 
     def sample(self) -> tuple:
         """The raw sample row of the current state without stepping."""

@@ -475,6 +475,20 @@ class VirtualPilot(InputSource):
             return _tuple_new(Controls, c)
         return Controls(*c)
 
+    def flies_compiled(self) -> bool:
+        """Whether a compiled flight loop may run this pilot's law itself
+        (:mod:`flightmodel.native_flight`): reset, airborne, the law compiled."""
+        return self._live and self._tick is not None and _STATE_AS_IS is not None
+
+    def finish_tick(self, status: int, c: tuple, s: AircraftState) -> Controls:
+        """What :meth:`controls` does after the compiled law returned ``(status, c)`` for the
+        state ``s``: a compiled flight loop's tick that needs Python."""
+        if status:
+            return self._resolve(status, c, s, s)
+        if _CONTROLS_4:
+            return _tuple_new(Controls, c)
+        return Controls(*c)
+
     def _resolve(self, status: int, c: tuple, s: AircraftState, arg: tuple) -> Controls:
         """What the compiled law asked for: a noise block, tremor coefficients, the next
         maneuver (then the law runs again on ``arg``, the state ``s`` as it read it), events."""
