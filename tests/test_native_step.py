@@ -227,3 +227,26 @@ def test_other_aircraft_compiled_give_the_python_flight(name, h_m, v_m_s):
         out.append((sink, loop._fused is not None))
     assert out[0][1] and not out[1][1]
     _same(out[0][0], out[1][0])
+
+
+@needs_native
+def test_protection_events_are_the_python_ones():
+    # an overspeed protection at 50 m/s calibrated engages at the start (55 m/s true at 1000 m)
+    # and releases on the way down to 42 m/s: status bits beside valid controls, whose events
+    # Python writes mid-block
+    import dataclasses
+
+    from flightnav.flightmodel.pilot import gains_for
+
+    gains = dataclasses.replace(gains_for("c172p"), v_high=50.0)
+    mans = [{"type": "hold", "duration_s": 3.0}, {"type": "speed", "airspeed_m_s": 42.0, "timeout_s": 60.0}]
+
+    def pilot():
+        return VirtualPilot([parse_maneuver(m) for m in mans], tremor=0.01, rng=np.random.default_rng(5), gains=gains)
+
+    la, a, end = _fly(True, pilot, 90.0)
+    lb, b, _ = _fly(False, pilot, 90.0)
+    assert end[0] == "duration"
+    kinds = [e[2].split(":")[0] for e in a.events if e[1] == "protection"]
+    assert "overspeed" in kinds and "speed back in range" in kinds, a.events
+    _same(a, b)
