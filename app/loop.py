@@ -24,7 +24,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from flightnav.flightmodel.aircraft import NX, SAMPLE_PROPERTIES, Aircraft, AircraftError, AircraftState, Controls
+from flightnav.flightmodel.aircraft import NX, SAMPLE_PROPERTIES, Aircraft, AircraftState, Controls
 from flightnav.flightmodel.imu import ImuSynthesizer
 from flightnav.flightmodel.native_flight import DONE, TICK, fused_flight
 
@@ -350,14 +350,7 @@ class FlightLoop:
     def _check_fused(self, t0: float, ran: int) -> None:
         """The first compiled call's rows, clock and control writes against the binding's reads."""
         self._fused_checked = True
-        ac, f = self.aircraft, self._fused
-        roll, pitch, rudder, throttle = f.cur.tolist()
-        written = [n.get_double_value() for n in ac.control_nodes()]
-        if (tuple(self._rows.last()) != ac.sample() or abs(ac.fdm.get_sim_time() - t0 - ran * self.dt) > 1e-9
-                or written != [roll, -pitch, -rudder] + [throttle] * (len(written) - 3)):
-            from flightnav.flightmodel.native_step import ENV
-
-            raise AircraftError(f"JSBSim's compiled flight loop disagrees with its Python binding; fly with {ENV}=0")
+        self.aircraft.check_native(self._rows.last(), t0, ran, tuple(self._fused.cur.tolist()))
 
     def finish(self) -> tuple[str, str]:
         """Release what is buffered, tell the sinks the flight ended; returns (reason, detail)."""

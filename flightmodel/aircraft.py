@@ -540,10 +540,21 @@ class Aircraft:
         self.steps += n
         if n:
             self._native_checked = True
-            if tuple(out[i0 + n - 1].tolist()) != self.sample() or abs(self.fdm.get_sim_time() - t0 - n * self.dt) > 1e-9:
-                from .native_step import ENV
+            self.check_native(out[i0 + n - 1].tolist(), t0, n)
 
-                raise AircraftError(f"JSBSim's compiled stepping disagrees with its Python binding; fly with {ENV}=0")
+    def check_native(self, last_row, t0_s: float, n: int, controls: tuple | None = None) -> None:
+        """After ``n`` compiled steps from JSBSim's time ``t0_s``: their last row against the
+        binding's reads, the clock against ``n`` steps, and the control properties against
+        ``controls`` (flightnav's convention) if given. Raises :class:`AircraftError`."""
+        ok = tuple(last_row) == self.sample() and abs(self.fdm.get_sim_time() - t0_s - n * self.dt) <= 1e-9
+        if ok and controls is not None:
+            roll, pitch, rudder, throttle = controls
+            written = [node.get_double_value() for node in self.control_nodes()]
+            ok = written == [roll, -pitch, -rudder] + [throttle] * (len(written) - 3)
+        if not ok:
+            from .native_step import ENV
+
+            raise AircraftError(f"JSBSim's compiled stepping disagrees with its Python binding; fly with {ENV}=0")
 
     def air_data_nodes(self) -> list:
         """The property nodes of :data:`STATE_PROPERTIES`, in order (what :meth:`state` reads)."""

@@ -171,6 +171,18 @@ def test_first_compiled_call_is_checked_against_the_binding(monkeypatch):
 
 
 @needs_native
+def test_first_compiled_flight_call_is_checked_against_the_binding(monkeypatch):
+    from flightnav.flightmodel.aircraft import AircraftError
+
+    ac = _aircraft(True)
+    loop = FlightLoop(ac, _pilot([{"type": "hold", "duration_s": 5.0}])(), 200, 25, 2.0, sinks=[])
+    assert loop._fused is not None
+    monkeypatch.setattr(ac, "control_nodes", lambda: [ac._pm.get_node("fcs/aileron-cmd-norm")] * 4)  # not what it wrote
+    with pytest.raises(AircraftError, match=native_step.ENV):
+        loop.advance(20)
+
+
+@needs_native
 def test_heading_wrap_matches_python():
     # the compiled tick's heading is row[PSI] % 2 pi, as Aircraft.state computes it in Python
     from numba import njit
