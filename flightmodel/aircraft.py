@@ -566,10 +566,12 @@ class Aircraft:
         return [self._node[p] for p in ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
                                         *self._throttle_props)]
 
-    def state_at(self, t_s: float, row, air: list) -> AircraftState:
-        """:meth:`state` of an earlier tick: its time, raw row and air data (``vt`` ft/s,
-        ``vc`` kt, ``alpha``, ``beta`` rad, ``h_agl`` ft), the same arithmetic."""
+    def state_at(self, t_s: float, row, air) -> AircraftState:
+        """The pilot's view from a raw row, its time (s) and its air data (``vt`` ft/s, ``vc``
+        kt, ``alpha``, ``beta`` rad, ``h_agl`` ft): :meth:`state`'s arithmetic, which the
+        compiled flight loop (:mod:`flightmodel.native_flight`) repeats operation for operation."""
         vt, vc, alpha, beta, agl = air
+        # tuple.__new__ skips the NamedTuple's Python-level constructor (a pilot tick's cost)
         return _new_tuple(AircraftState, (
             t_s, row[LAT], row[LON], row[ALT_FT] * FT, (row[VE_FPS] * FT, row[VN_FPS] * FT, -row[VD_FPS] * FT),
             row[PHI], row[THETA], row[PSI] % _TWO_PI, row[P], row[Q], row[R], row[NZ],
@@ -590,26 +592,7 @@ class Aircraft:
         if row is None:
             row = self.sample()
         g_vt, g_vc, g_alpha, g_beta, g_agl = self._state_getters
-        # tuple.__new__ skips the NamedTuple's Python-level constructor (a pilot tick's cost)
-        return _new_tuple(AircraftState, (
-            self.steps * self.dt,
-            row[LAT],
-            row[LON],
-            row[ALT_FT] * FT,
-            (row[VE_FPS] * FT, row[VN_FPS] * FT, -row[VD_FPS] * FT),
-            row[PHI],
-            row[THETA],
-            row[PSI] % _TWO_PI,
-            row[P],
-            row[Q],
-            row[R],
-            row[NZ],
-            g_vt() * FT,
-            g_vc() * KT,
-            g_alpha(),
-            g_beta(),
-            g_agl() * FT,
-        ))
+        return self.state_at(self.steps * self.dt, row, (g_vt(), g_vc(), g_alpha(), g_beta(), g_agl()))
 
     def contacts(self) -> int:
         """Number of contact points (gear or structure) touching the ground."""
