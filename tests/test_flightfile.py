@@ -882,3 +882,19 @@ def test_defaults_for_created_utc_and_version(tmp_path):
     d = info(p)
     assert d["created_utc"].endswith("Z") and len(d["created_utc"]) == 20
     assert d["flightnav_version"] and d["samples"] == 0 and d["duration_s"] == 0.0
+
+
+def test_the_part_is_written_back_as_it_grows(tmp_path, monkeypatch):
+    """The writer has the ``.part``'s data written to the disk every SYNC_BYTES, so that the
+    fsync at close has only the rest to write; the rows are the same as without it."""
+    synced = []
+    monkeypatch.setattr(store, "SYNC_BYTES", 1 << 16)
+    monkeypatch.setattr(store, "datasync", lambda p: synced.append(os.path.getsize(p)))
+    w = FlightWriter(tmp_path / "f.h5", META, INITIAL, SEEDS, IMU_ATTRS, "pilot")
+    for i in range(120):  # 24,000 truth rows: six whole chunks of each dataset
+        w.append(**block(i))
+        w.flush()
+    path = w.close("duration")
+    assert len(synced) >= 5 and all(b - a >= 1 << 16 for a, b in zip(synced[:-1], synced[1:], strict=True))
+    with h5py.File(path, "r") as f:
+        assert np.array_equal(f["truth/time_s"][()], truth_rows(0, 24000)["time_s"])

@@ -16,6 +16,18 @@ import pathlib
 from .schema import FlightFileError, h5err, part_path
 
 
+def datasync(path: pathlib.Path) -> None:
+    """Write a file's data to the disk now (its metadata waits for :func:`fsync`); best effort."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            getattr(os, "fdatasync", os.fsync)(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
+
+
 def fsync(path: pathlib.Path) -> None:
     """Push a file (and its directory entry) to the disk; best effort."""
     try:

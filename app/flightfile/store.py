@@ -19,8 +19,11 @@ import h5py
 import numpy as np
 
 from .journal import JOURNAL_GROUP, delete_journal, journal_path
-from .lock import fsync, publish
+from .lock import datasync, fsync, publish
 from .schema import COMPRESSION, LIBVER, ROW_GROUPS, SCHEMA, FlightFileError, create_datasets, h5err, part_path, write_attrs
+
+#: Bytes of a ``.part`` written after which the writer has them written back to the disk.
+SYNC_BYTES = 8 << 20
 
 
 def create_part(part: pathlib.Path) -> h5py.File:
@@ -122,6 +125,7 @@ class Store:
         self.durable = {g: 0 for g in ROW_GROUPS}      # rows as of the last HDF5 flush
         self.durable_events = 0
         self.dirty = False                              # chunks or events written since then
+        self.synced_bytes = 0                           # size of the .part at its last datasync
         self.segments: collections.deque = collections.deque()  # closed: (seq, rows, events)
         self.last_truth_time: float | None = None
         self.failed = False                             # then the journal is never deleted
@@ -221,6 +225,15 @@ class Store:
             self.durable = dict(self.main)
             self.durable_events = self.events
             self.dirty = False
+            # write the data back as it comes (on the writer's core): the fsync at close then
+            # has at most SYNC_BYTES left, not the whole file (0.05 s of a one-hour flight's)
+            try:
+                size = os.path.getsize(self.part_path)
+            except OSError:
+                size = self.synced_bytes
+            if size - self.synced_bytes >= SYNC_BYTES:
+                datasync(self.part_path)
+                self.synced_bytes = size
         while self.segments:
             seq, rows, events = self.segments[0]
             if self.durable_events < events or any(self.durable[g] < rows[g] for g in ROW_GROUPS):
