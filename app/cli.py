@@ -199,10 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_run(args) -> int:
-    from flightnav.flightmodel.aircraft import AircraftError
-
-    from .flightfile import FlightFileError
-    from .run import default_output, fly_scenario
+    from .flightfile import FlightFileError, WriterProcess
+    from .run import default_output
     from .scenario import ScenarioError, load_scenario
 
     try:
@@ -221,10 +219,25 @@ def _cmd_run(args) -> int:
         raise UserError(f"output {out}: use a .h5 file name")
     if out.exists() and not args.force:
         raise UserError(f"output {out} exists; choose another name with -o or pass --force")
+    # the file writer's child first, before numba loads in this process: its interpreter and
+    # h5py start on the other core meanwhile, so the flight never waits for it
     try:
-        path, (reason, detail), stats = fly_scenario(sc, out, progress=not args.quiet, overwrite=args.force)
+        process = WriterProcess(out)
+    except FlightFileError as e:
+        raise UserError(str(e)) from None
+    try:
+        from flightnav.flightmodel.aircraft import AircraftError
+
+        from .compilenote import first_compile_note
+        from .run import fly_scenario
+
+        with first_compile_note("run"):
+            path, (reason, detail), stats = fly_scenario(sc, out, progress=not args.quiet, overwrite=args.force,
+                                                         writer_process=process)
     except (AircraftError, FlightFileError) as e:
         raise UserError(str(e)) from None
+    finally:
+        process.cancel()  # a child the flight never took (it failed to start)
     rtf = stats["sim_s"] / stats["wall_s"] if stats["wall_s"] > 0 else float("inf")
     print(
         f"flightnav: saved {path}: {sc.aircraft}, {stats['sim_s']:.1f} s flown ({reason}{': ' + detail if detail else ''}), "
@@ -543,8 +556,12 @@ def main(argv=None) -> int:
     handler = {"run": _cmd_run, "info": _cmd_info, "recover": _cmd_recover, "replay": _cmd_replay, "scenarios": _cmd_scenarios,
                "fly": _cmd_fly, "export": _cmd_export, "import": _cmd_import, "study": _cmd_study}[args.command]
     try:
-        if args.command in ("run", "replay", "fly", "export", "import", "study"):  # a line on stderr if numba compiles (app.compilenote)
-            from .compilenote import first_compile_note
+        if args.command in ("run", "replay", "fly", "export", "import", "study"):
+            from .numba_start import preload_cython_blas
+
+            preload_cython_blas()  # before numba's first kernel: it would import scipy.linalg for nothing
+        if args.command in ("replay", "fly", "export", "import", "study"):  # a line on stderr if numba compiles
+            from .compilenote import first_compile_note  # (app.compilenote; `run` enters it itself)
 
             with first_compile_note(args.command):
                 return handler(args)

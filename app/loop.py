@@ -17,8 +17,11 @@ property nodes, ~0.6 µs a step over JSBSim's own ~6 µs), into a list. Both giv
 
 from __future__ import annotations
 
+import collections
 import functools
 import struct
+import threading
+import time
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
@@ -128,6 +131,80 @@ class Block:
     pilot: dict | None
 
 
+class _SinkThread:
+    """The sinks' calls of a compiled flight, made in order by one thread beside it.
+
+    :func:`flightmodel.native_flight._fly` steps JSBSim with the GIL released, so while it
+    flies a block, this thread converts the previous block to truth and IMU and hands it to
+    the sinks (the journal's ``writev``) on the other core. A block is put only once every
+    call before it is done (:meth:`put` with ``after_all``), so at most one block waits
+    beside the one being flown. The first error of a call is raised in the flight's thread,
+    at its next :meth:`put` or :meth:`wait`; the calls after it are dropped.
+
+    The thread looks for work every :data:`POLL_S` instead of being woken: waking a thread
+    on an idle core cost the flight's thread 17 µs a block here (median, a 2-vCPU VM; a
+    condition variable's ``notify``), a put onto the deque 1.6 µs; paired one-hour runs were
+    4 % faster so (medians of 6, a spread of 3 %). Only :meth:`wait` sleeps in the flight's thread, when
+    the block before is not written yet.
+    """
+
+    #: How often the idle thread looks for work, s (0.5 s of flight takes ~0.6 ms here).
+    POLL_S = 0.00025
+
+    def __init__(self):
+        self._jobs: collections.deque = collections.deque()
+        self._sent = 0
+        self._done = 0
+        self._closing = False
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="flightnav-sinks", daemon=True)
+        self._thread.start()
+
+    def put(self, fn, *args, after_all: bool = False) -> None:
+        """Have the thread call ``fn(*args)`` after the calls put before it."""
+        if after_all:
+            self.wait()
+        elif self._error is not None:
+            raise self._error
+        self._sent += 1
+        self._jobs.append((fn, args))
+
+    def wait(self) -> None:
+        """Return once every call put so far is made; raise the first error of one."""
+        while self._done < self._sent:
+            time.sleep(self.POLL_S / 4)
+        if self._error is not None:
+            raise self._error
+
+    def close(self, *, drop: bool = False) -> None:
+        """End the thread: after the calls put so far (raising their error), or with ``drop``
+        after the one being made (for a flight that failed: nothing more reaches the sinks)."""
+        try:
+            if drop:
+                self._error = self._error or RuntimeError("the flight ended by an error")
+            else:
+                self.wait()
+        finally:
+            self._closing = True
+            self._thread.join()
+
+    def _work(self) -> None:
+        jobs, sleep, poll = self._jobs, time.sleep, self.POLL_S
+        while True:
+            if jobs:
+                fn, args = jobs.popleft()
+                if self._error is None:
+                    try:
+                        fn(*args)
+                    except BaseException as exc:  # raised in the flight's thread
+                        self._error = exc
+                self._done += 1
+            elif self._closing:
+                return
+            else:
+                sleep(poll)
+
+
 class Sink(Protocol):
     def on_block(self, block: Block) -> None: ...
 
@@ -168,6 +245,7 @@ class FlightLoop:
         sinks: Sequence[Sink] = (),
         block_steps: int | None = None,
         load_watch=None,
+        background: bool = False,
     ):
         sim = aircraft.sim_rate_hz
         if sim % imu_rate_hz or sim % pilot_rate_hz:
@@ -208,6 +286,7 @@ class FlightLoop:
                 self._fused.cur[:] = self._ctl
         self._tick_done = False  # the compiled loop's next call starts after the tick at this step
         self._fused_checked = False
+        self._thread = _SinkThread() if background and self._fused is not None else None
 
     # -- public ---------------------------------------------------------------------------
     @property
@@ -230,8 +309,7 @@ class FlightLoop:
 
     def mark(self, kind: str, detail: str = "") -> None:
         """Record an event at the current time."""
-        for s in self.sinks:
-            s.on_event(self.time_s, kind, detail)
+        self._to_sinks("on_event", self.time_s, kind, detail)
 
     def advance(self, n_steps: int) -> int:
         """Run up to ``n_steps`` simulation steps; return how many ran (fewer if it ended)."""
@@ -279,8 +357,7 @@ class FlightLoop:
             if why is None:
                 events, why = watch.check(st)
                 for t, kind, detail in events:
-                    for sink in self.sinks:
-                        sink.on_event(t, kind, detail)
+                    self._to_sinks("on_event", t, kind, detail)
         self._state = st
         if why is not None:
             self.end = why
@@ -361,6 +438,9 @@ class FlightLoop:
         self._emit_events()
         self._flush(final=True)
         self._finished = True
+        if self._thread is not None:
+            thread, self._thread = self._thread, None
+            thread.close()
         for s in self.sinks:
             s.on_event(self.time_s, "end", f"{self.end[0]}: {self.end[1]}".rstrip(": "))
         for s in self.sinks:
@@ -369,11 +449,17 @@ class FlightLoop:
 
     def run(self, progress=None) -> tuple[str, str]:
         """Fly to the end (headless); ``progress(loop)`` is called once per block."""
-        while self.end is None:
-            self.advance(self.block_steps)
-            if progress is not None:
-                progress(self)
-        return self.finish()
+        try:
+            while self.end is None:
+                self.advance(self.block_steps)
+                if progress is not None:
+                    progress(self)
+            return self.finish()
+        except BaseException:
+            if self._thread is not None:  # nothing reaches the sinks after the error
+                thread, self._thread = self._thread, None
+                thread.close(drop=True)
+            raise
 
     # -- internals ---------------------------------------------------------------------------
     def _apply(self, c: Controls) -> tuple:
@@ -383,8 +469,18 @@ class FlightLoop:
 
     def _emit_events(self) -> None:
         for t, kind, detail in self.source.drain_events():
-            for s in self.sinks:
-                s.on_event(t, kind, detail)
+            self._to_sinks("on_event", t, kind, detail)
+
+    def _to_sinks(self, method: str, *args) -> None:
+        """``method(*args)`` of every sink, now or, with a sink thread, in its order."""
+        if self._thread is not None:
+            self._thread.put(self._call_sinks, method, args)
+        else:
+            self._call_sinks(method, args)
+
+    def _call_sinks(self, method: str, args: tuple) -> None:
+        for s in self.sinks:
+            getattr(s, method)(*args)
 
     #: Time of the last truth row handed to the sinks, s.
     released_duration_s = 0.0
@@ -392,23 +488,45 @@ class FlightLoop:
     duration_from = "scenario"
 
     def _flush(self, final: bool) -> None:
-        """Convert buffered raw rows to truth/IMU and hand a block to the sinks.
+        """Take the buffered raw rows and controls, and have them released to the sinks
+        (:meth:`_release`: now, or by the sink thread while the next block flies)."""
+        rows = self._rows
+        n = len(rows)
+        usable = n if final else n - 1
+        raw = rows.array() if usable else None
+        controls = None
+        if self._ctl_count:
+            if self._fused is not None:
+                controls = self._fused.ctls[: self._ctl_count].copy()
+            else:
+                runs = self._ctl_runs
+                counts = np.fromiter([r[0] for r in runs], dtype=np.int64, count=len(runs))
+                controls = np.repeat(np.array([r[1] for r in runs], dtype=float), counts, axis=0)
+        job = (raw, usable, final, self._row0, controls, self.step - self._ctl_count, self.step)
+        self._ctl_runs = []
+        self._ctl_count = 0
+        # keep the rows not yet used (the last one, for its successor's load factors)
+        rows.drop(usable)
+        self._row0 = self._row0 + usable
+        if self._thread is not None:
+            self._thread.put(self._release, *job, after_all=True)
+        else:
+            self._release(*job)
+
+    def _release(self, raw, usable: int, final: bool, row0: int, controls, first_step: int, step: int) -> None:
+        """Convert raw rows ``row0 ...`` to truth/IMU and hand a block to the sinks.
 
         JSBSim's load factors lag its state by one step, so the truth row of step ``s`` takes
         ``Nx, Ny, Nz`` from step ``s + 1``; the last buffered row waits for the next block
         (at the end of the flight it uses its own).
         """
-        rows = self._rows
-        n = len(rows)
-        usable = n if final else n - 1
         truth = imu = None
         if usable:
-            raw = rows.array()
             # load factors of each row: the next row's (the last row of a flight: its own)
             n_next = raw[1:, NX : NX + 3]
             if final:
                 n_next = np.concatenate([n_next, raw[-1:, NX : NX + 3]])
-            div, row0 = self.imu_div, self._row0
+            div = self.imu_div
             if div == 1:
                 t_raw, t_next, t_steps = raw[:usable], n_next, row0 + np.arange(usable)
             else:
@@ -417,20 +535,8 @@ class FlightLoop:
             if t_steps.size:
                 truth, imu = self.synth.feed_raw(t_raw, t_steps * self.dt, t_next)
         pilot = None
-        if self._ctl_count:
-            if self._fused is not None:
-                c = self._fused.ctls[: self._ctl_count].copy()
-            else:
-                runs = self._ctl_runs
-                counts = np.fromiter([r[0] for r in runs], dtype=np.int64, count=len(runs))
-                c = np.repeat(np.array([r[1] for r in runs], dtype=float), counts, axis=0)
-            first_step = self.step - self._ctl_count
-            pilot = {"time_s": np.arange(first_step, self.step) * self.dt, "controls": c}
-        self._ctl_runs = []
-        self._ctl_count = 0
-        # keep the rows not yet used (the last one, for its successor's load factors)
-        rows.drop(usable)
-        self._row0 = self._row0 + usable
+        if controls is not None:
+            pilot = {"time_s": np.arange(first_step, step) * self.dt, "controls": controls}
         if truth is not None:
             self.released_duration_s = float(truth["time_s"][-1])
         block = Block(truth=truth, imu=imu, pilot=pilot)

@@ -87,11 +87,13 @@ def flight_header(scenario, seeds: dict[str, int]) -> dict:
 
 
 def fly_scenario(scenario, output: Path, *, progress: bool = True, background_writer: bool = True, block_steps: int | None = None,
-                 overwrite: bool = False):
+                 overwrite: bool = False, writer_process=None):
     """Fly a scenario headless and save its flight file.
 
     ``overwrite``: replace a file at ``output`` when the flight ends; without it a file found
     there then (one that appeared while flying) is kept and the flight saved as ``NAME-2.h5``.
+    ``writer_process``: the background writer's child, started earlier for ``output``
+    (:class:`~flightnav.app.flightfile.WriterProcess`; ``flightnav run`` starts it first thing).
 
     Returns
     -------
@@ -106,13 +108,13 @@ def fly_scenario(scenario, output: Path, *, progress: bool = True, background_wr
     old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         return _fly(scenario, output, pending, progress=progress, background_writer=background_writer,
-                    block_steps=block_steps, overwrite=overwrite)
+                    block_steps=block_steps, overwrite=overwrite, writer_process=writer_process)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
 
 
-def _fly(scenario, output: Path, pending: list[int], *, progress, background_writer, block_steps, overwrite):
+def _fly(scenario, output: Path, pending: list[int], *, progress, background_writer, block_steps, overwrite, writer_process):
     from .flightfile import BackgroundFlightWriter, FlightWriter
 
     if pending:
@@ -122,7 +124,10 @@ def _fly(scenario, output: Path, pending: list[int], *, progress, background_wri
     header = dict(**flight_header(scenario, seeds), pilot_source=getattr(source, "name", "pilot"), overwrite=overwrite)
     # the writer first: its child's start and the .part's creation run on another core while
     # JSBSim loads and trims the aircraft; if that fails, the writer is discarded (no file)
-    writer = BackgroundFlightWriter(output, **header, wait=False) if background_writer else FlightWriter(output, **header)
+    if background_writer:
+        writer = BackgroundFlightWriter(output, **header, wait=False, process=writer_process)
+    else:
+        writer = FlightWriter(output, **header)
     try:
         aircraft = Aircraft(scenario.aircraft, scenario.rates.sim_hz)
         aircraft.initialize(scenario.initial, trim=scenario.trim, freeze_fuel=scenario.freeze_fuel)
@@ -137,7 +142,10 @@ def _fly(scenario, output: Path, pending: list[int], *, progress, background_wri
         pilot_rate_hz=scenario.rates.pilot_hz,
         duration_s=scenario.duration_s,
         sinks=[sink],
-        block_steps=block_steps,
+        # a compiled flight hands its blocks to the writer from a thread beside it, in blocks
+        # of half a second: a kill still loses at most one second of flight (FlightLoop)
+        block_steps=block_steps or (scenario.rates.sim_hz // 2 if background_writer else None),
+        background=background_writer,
     )
     if "duration_s" in scenario.overrides:
         loop.duration_from = f"--duration {scenario.duration_s:g}"
@@ -152,8 +160,8 @@ def _fly(scenario, output: Path, pending: list[int], *, progress, background_wri
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_signal)
     # everything allocated so far (modules, JSBSim wrapper, numba dispatchers) lives for the
-    # whole run: keep it out of the collector's full passes over a 5-hour flight
-    gc.collect()
+    # whole run: keep it out of the collector's full passes over a 5-hour flight. No full
+    # collection first: it would take 0.03 s to find some 50 objects of garbage among 120,000
     gc.freeze()
     t0 = time.perf_counter()
     try:

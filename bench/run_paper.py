@@ -15,8 +15,10 @@ Each pipeline run is a fresh ``flightnav run`` subprocess so its peak RSS is its
 
 ``--baseline DIR`` also runs ``flightnav run`` of another checkout (DIR holds it as
 ``DIR/flightnav``, e.g. ``git worktree add /tmp/base/flightnav REV``), in the same repeats,
-alternating: the before and after of a change from one invocation (its first run, a short
-one, fills that checkout's numba cache), and checks that both wrote the same rows.
+alternating: the before and after of a change from one invocation, and checks that both wrote
+the same rows. A short untimed run of each checkout comes first (its numba and bytecode caches
+filled, as on a user's machine after the first run); each timed run starts without the last
+one's output file (deleting it is not the run's cost).
 
     python bench/run_paper.py --duration 3600 --repeat 5 --baseline /tmp/base
 """
@@ -80,7 +82,14 @@ print("BENCH " + json.dumps({"wall_s": time.perf_counter() - t0, "steps": n}))
 
 
 def _child(code: str, *args: str, tree: Path | None = None) -> dict:
-    env = None if tree is None else dict(os.environ, PYTHONPATH=str(tree))
+    for a in args:  # the last repeat's file goes first, untimed: on a mount with online
+        if a.endswith(".h5"):  # discard, freeing a 139 MB file takes 0.03-0.06 s
+            Path(a).unlink(missing_ok=True)
+    # as installed software runs: with its bytecode cached (a PYTHONDONTWRITEBYTECODE=1 shell
+    # would have every run compile the modules' source again, 0.06 s)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
     out = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT if tree is None else tree, capture_output=True,
                          text=True, env=env)
     for line in out.stdout.splitlines():
@@ -107,6 +116,9 @@ def main() -> None:
     runs, bares, base = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.h5"
+        # a short run of each checkout first: its numba and bytecode caches filled, as after
+        # a first run on a user's machine
+        _child(CHILD, args.scenario, str(Path(tmp) / "warm.h5"), "5")
         if args.baseline is not None:
             _child(CHILD, args.scenario, str(Path(tmp) / "warm.h5"), "5", tree=args.baseline)
         for i in range(args.repeat):

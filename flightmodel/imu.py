@@ -78,7 +78,7 @@ def jsbsim_gravity_n(lat, lon, h):
     return np.einsum("...ji,...j->...i", earth.C_en(lat, lon), g_e)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: run by the flight loop's sink thread (app.loop)
 def _truth_kernel(raw, nxyz, lat, lon, h, v_n, q_nb, euler, omega, f_b):
     """Compiled body of :func:`truth_from_raw` (same equations, one row at a time)."""
     two_pi = 2.0 * math.pi

@@ -56,7 +56,7 @@ LIM_NZ_MAX = 3
 LIM_H = 4
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # the GIL released: the loop's sink thread runs meanwhile
 def _fly(fns, fdm, nodes, air_nodes, ctl_nodes, x, rows, r0, ctls, c0, n, step0, dt, pilot_div, tick_done, prev, cur,
          limits, info):
     """Up to ``n`` steps from step ``step0``, each preceded by its pilot tick where one falls.

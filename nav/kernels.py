@@ -129,7 +129,7 @@ def midpoint_terms(lat, h, v0, v1, v2, a0, a1, a2, T):
     return (wen0, wie1 + wen1, wie2 + wen2), (-c0, -c1, -g - c2), lat_m, h_m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: run by the flight loop's sink thread (app.loop)
 def invert_pairs(lat, h, v_n, q_nb, a_prev, ts, dtheta, dv):
     """Compiled :func:`flightmodel.imu.invert_pairs`: fill ``dtheta``, ``dv`` (2m, 3); return the last a_n."""
     T = 2.0 * ts

@@ -32,13 +32,13 @@ def _aircraft(native: bool, ic=PAPER_IC) -> Aircraft:
     return ac
 
 
-def _fly(native: bool, source_factory, seconds: float, ic=PAPER_IC, block_steps=None, envelope=None):
+def _fly(native: bool, source_factory, seconds: float, ic=PAPER_IC, block_steps=None, envelope=None, background=False):
     ac = _aircraft(native, ic)
     if envelope is not None:
         ac.envelope = envelope
     sink = Collect()
     loop = FlightLoop(ac, source_factory(), imu_rate_hz=200, pilot_rate_hz=25, duration_s=seconds, sinks=[sink],
-                      block_steps=block_steps)
+                      block_steps=block_steps, background=background)
     end = loop.run()
     return loop, sink, end
 
@@ -262,3 +262,44 @@ def test_protection_events_are_the_python_ones():
     kinds = [e[2].split(":")[0] for e in a.events if e[1] == "protection"]
     assert "overspeed" in kinds and "speed back in range" in kinds, a.events
     _same(a, b)
+
+
+_MANEUVERS = [{"type": "hold", "duration_s": 5.0}, {"type": "roll_doublet", "amplitude_deg": 10.0, "period_s": 4.0},
+              {"type": "turn", "heading_deg": 60.0, "bank_deg": 30.0}, {"type": "wobble", "duration_s": 20.0}]
+
+
+def _sink_threads() -> list:
+    import threading
+
+    return [t for t in threading.enumerate() if t.name == "flightnav-sinks"]
+
+
+@needs_native
+def test_sink_thread_hands_over_the_same_blocks_and_events():
+    # the sinks called from the loop's thread while the next block flies: the same blocks, in
+    # the same order, the same events, and no thread left once the flight is finished
+    la, a, end = _fly(True, _pilot(_MANEUVERS), 60.0, block_steps=100, background=True)
+    assert la._fused is not None and end[0] == "duration"
+    lb, b, _ = _fly(True, _pilot(_MANEUVERS), 60.0, block_steps=100)
+    assert len(a.truth) == 2 * 60 + 1 and sum(e[1] == "maneuver" for e in a.events) == 4  # + the last row's
+    _same(a, b)
+    assert la.released_duration_s == lb.released_duration_s == 60.0
+    assert not _sink_threads()
+
+
+@needs_native
+def test_a_sink_error_in_the_thread_ends_the_flight_with_it():
+    class Failing(Collect):
+        def on_block(self, b):
+            if len(self.truth) == 3:
+                raise OSError(28, "No space left on device")
+            super().on_block(b)
+
+    ac = _aircraft(True)
+    sink = Failing()
+    loop = FlightLoop(ac, _pilot(_MANEUVERS)(), 200, 25, 60.0, sinks=[sink], block_steps=100, background=True)
+    with pytest.raises(OSError, match="No space left"):
+        loop.run()
+    assert len(sink.truth) == 3 and sink.end is None  # nothing reached the sink after the error
+    assert loop.step <= 6 * 100  # found at the next block handed over, not at the end of the flight
+    assert not _sink_threads()
