@@ -111,7 +111,7 @@ class ProgressBar:
         self.bar.update(done_s - self.bar.n)
         if not self.tty and self.total_s:
             pct = int(100 * min(1.0, done_s / self.total_s))
-            if pct >= self._last_pct + 10:
+            if pct // 10 > self._last_pct // 10:  # a line per tenth reached, 100 % included
                 self._last_pct = pct
                 self.stream.write(f"{self.bar}\n")
                 self.stream.flush()

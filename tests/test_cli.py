@@ -309,3 +309,22 @@ def test_eta_comes_from_recent_progress():
         off.update(float(s))
     off.done()
     assert quiet.getvalue() == ""
+
+
+def test_a_bar_off_a_terminal_ends_on_its_last_tenth():
+    """Half-second blocks of a 20 s flight step the bar by 2.5 %: a line for each tenth
+    reached, the flight's end (100 %) included."""
+    import io
+
+    from flightnav.app.progress import ProgressBar
+
+    clock = [0.0]
+    out = io.StringIO()
+    bar = ProgressBar(20.0, stream=out, clock=lambda: clock[0])
+    for k in range(1, 41):
+        clock[0] += 0.01
+        bar.update(0.5 * k)
+    bar.done()
+    lines = out.getvalue().splitlines()
+    assert "20/20 s of flight" in lines[-1], lines
+    assert len(lines) == 11  # 5 %, then 10 %, 20 % ... 100 %
