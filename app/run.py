@@ -49,7 +49,8 @@ def make_source(scenario, seeds: dict[str, int]):
 
 
 class FlightFileSink:
-    """Loop sink writing the flight file as it flies (flushed every block, about 1 s)."""
+    """Loop sink writing the flight file as it flies (a journal record every block: half a second
+    of flight in a headless run)."""
 
     def __init__(self, writer):
         self.writer = writer
